@@ -1,0 +1,214 @@
+"""Despin controllers: series stages composed into a python-control TransferFunction.
+
+The loop convention is the paper's Eq. (10) with negative feedback,
+``T_z = -G(s) theta_z``. ``G(s) = gain * prod(stage_i(s)) * exp(-s T_delay)``;
+every stage is dimensionless, ``gain`` is in N m/rad. Stage types (``design.md``):
+
+========  ======================================================  =========================
+type      G_stage(s)                                              keys
+========  ======================================================  =========================
+lead      1 + tau s                                               tau
+leadlag   (1 + tau1 s) / (1 + tau2 s)                             tau1, tau2
+integral  1 + omega / s                                           omega
+lowpass1  omega / (s + omega)                                     omega
+lowpass2  omega^2 / (s^2 + 2 zeta omega s + omega^2)              omega, zeta
+biquad    (w_d^2/w_n^2)(s^2 + 2 z_n w_n s + w_n^2)                omega_num, zeta_num,
+          / (s^2 + 2 z_d w_d s + w_d^2)   (unity DC gain)         omega_den, zeta_den
+delay     exp(-s T)                                               time
+tf        num(s) / den(s), SI coefficients, highest power first   num, den
+========  ======================================================  =========================
+
+Any user-made SISO continuous-time python-control system is accepted too
+(:meth:`Controller.from_system`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import control
+import numpy as np
+
+from .errors import ControllerError
+
+# type -> {key: kind}, the parameter kinds used by config parsing
+STAGE_KEYS: dict[str, dict[str, str]] = {
+    "lead": {"tau": "time"},
+    "leadlag": {"tau1": "time", "tau2": "time"},
+    "integral": {"omega": "angular_rate"},
+    "lowpass1": {"omega": "angular_rate"},
+    "lowpass2": {"omega": "angular_rate", "zeta": "dimensionless"},
+    "biquad": {"omega_num": "angular_rate", "zeta_num": "dimensionless",
+               "omega_den": "angular_rate", "zeta_den": "dimensionless"},
+    "delay": {"time": "time"},
+    "tf": {"num": "coefficients", "den": "coefficients"},
+}
+
+
+def _pos(p: dict, k: str, key: str) -> float:
+    v = float(p[k])
+    if not (v > 0 and math.isfinite(v)):
+        raise ControllerError(f"must be positive, got {v!r}", f"{key}.{k}")
+    return v
+
+
+def _zeta(p: dict, k: str, key: str) -> float:
+    v = float(p[k])
+    if not (v >= 0 and math.isfinite(v)):
+        raise ControllerError(f"damping ratio must be >= 0, got {v!r}", f"{key}.{k}")
+    return v
+
+
+def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator (highest power first) of one rational stage."""
+    if stype == "lead":
+        return np.array([_pos(params, "tau", key), 1.0]), np.array([1.0])
+    if stype == "leadlag":
+        return (np.array([_pos(params, "tau1", key), 1.0]),
+                np.array([_pos(params, "tau2", key), 1.0]))
+    if stype == "integral":
+        return np.array([1.0, _pos(params, "omega", key)]), np.array([1.0, 0.0])
+    if stype == "lowpass1":
+        w = _pos(params, "omega", key)
+        return np.array([w]), np.array([1.0, w])
+    if stype == "lowpass2":
+        w, z = _pos(params, "omega", key), _zeta(params, "zeta", key)
+        return np.array([w * w]), np.array([1.0, 2 * z * w, w * w])
+    if stype == "biquad":
+        wn, zn = _pos(params, "omega_num", key), _zeta(params, "zeta_num", key)
+        wd, zd = _pos(params, "omega_den", key), _zeta(params, "zeta_den", key)
+        k = wd * wd / (wn * wn)
+        return k * np.array([1.0, 2 * zn * wn, wn * wn]), np.array([1.0, 2 * zd * wd, wd * wd])
+    if stype == "tf":
+        num = np.atleast_1d(np.asarray(params["num"], float))
+        den = np.atleast_1d(np.asarray(params["den"], float))
+        if num.ndim != 1 or den.ndim != 1 or not np.all(np.isfinite(num)) or not np.all(np.isfinite(den)):
+            raise ControllerError("num and den must be lists of finite numbers", key)
+        num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
+        if den.size == 0:
+            raise ControllerError("denominator is zero", f"{key}.den")
+        if num.size == 0:
+            raise ControllerError("numerator is zero (the loop would be open)", f"{key}.num")
+        return num, den
+    raise ControllerError(
+        f"unknown stage type {stype!r}; expected one of {', '.join(STAGE_KEYS)}", f"{key}.type")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One series stage: ``type`` and its SI parameters (see module table)."""
+
+    type: str
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.type not in STAGE_KEYS:
+            raise ControllerError(
+                f"unknown stage type {self.type!r}; expected one of {', '.join(STAGE_KEYS)}", "type")
+
+    def validate(self, key: str) -> None:
+        """Raise ControllerError naming ``key`` if the parameters are not valid."""
+        missing = [k for k in STAGE_KEYS[self.type] if k not in self.params]
+        if missing:
+            raise ControllerError(f"stage {self.type!r} needs {', '.join(missing)}", f"{key}.{missing[0]}")
+        if self.type == "delay":
+            t = float(self.params["time"])
+            if not (t >= 0 and math.isfinite(t)):
+                raise ControllerError(f"delay must be >= 0, got {t!r}", f"{key}.time")
+        else:
+            stage_polynomials(self.type, self.params, key)
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """The despin controller G(s) = gain * prod(stages) * exp(-s delay), T_z = -G theta_z.
+
+    ``num``/``den`` (highest power first) hold the rational part including the
+    gain; ``delay`` the total transport delay in s. ``G(s)`` must be proper.
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    delay: float = 0.0
+    gain: float | None = None
+    stages: tuple[Stage, ...] = ()
+
+    def __post_init__(self):
+        num = np.trim_zeros(np.atleast_1d(np.asarray(self.num, float)), "f")
+        den = np.trim_zeros(np.atleast_1d(np.asarray(self.den, float)), "f")
+        if den.size == 0 or num.size == 0:
+            raise ControllerError("G(s) is zero or has a zero denominator", "controller")
+        if num.size > den.size:
+            raise ControllerError(
+                f"G(s) is not proper (numerator degree {num.size - 1} > denominator degree "
+                f"{den.size - 1}); add a low-pass stage", "controller.stages")
+        if not (self.delay >= 0 and math.isfinite(self.delay)):
+            raise ControllerError(f"delay must be >= 0, got {self.delay!r}", "controller")
+        object.__setattr__(self, "num", num / den[0])
+        object.__setattr__(self, "den", den / den[0])
+
+    @classmethod
+    def from_stages(cls, gain: float, stages=()) -> "Controller":
+        """Compose ``gain`` (N m/rad) and stages in series (config ``[controller]``)."""
+        if not (math.isfinite(gain) and gain != 0):
+            raise ControllerError(f"gain must be non-zero and finite, got {gain!r}", "controller.gain")
+        stages = tuple(s if isinstance(s, Stage) else Stage(s["type"], dict(s)) for s in stages)
+        num, den, delay = np.array([float(gain)]), np.array([1.0]), 0.0
+        for i, st in enumerate(stages):
+            st.validate(f"controller.stages.{i}")
+            if st.type == "delay":
+                delay += float(st.params["time"])
+            else:
+                n, d = stage_polynomials(st.type, st.params, f"controller.stages.{i}")
+                num, den = np.polymul(num, n), np.polymul(den, d)
+        return cls(num, den, delay, float(gain), stages)
+
+    @classmethod
+    def from_system(cls, sys, delay: float = 0.0) -> "Controller":
+        """Accept any SISO continuous-time python-control system as G(s)."""
+        if not isinstance(sys, control.LTI):
+            raise ControllerError(f"expected a python-control system, got {type(sys).__name__}", "controller")
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise ControllerError("the controller must be SISO", "controller")
+        if not sys.isctime():
+            raise ControllerError("the controller must be continuous-time", "controller")
+        tf = control.tf(sys)
+        return cls(np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float), float(delay))
+
+    @cached_property
+    def tf(self) -> control.TransferFunction:
+        """The rational part of G(s) as a python-control TransferFunction (no delay)."""
+        return control.tf(self.num, self.den)
+
+    def pade_tf(self, order: int = 8) -> control.TransferFunction:
+        """G(s) with the delay replaced by its Pade approximant of ``order``."""
+        if self.delay == 0:
+            return self.tf
+        n, d = control.pade(self.delay, order)
+        return self.tf * control.tf(n, d)
+
+    def __call__(self, s):
+        """G(s) evaluated exactly (delay included) at complex ``s``; broadcasts."""
+        s = np.asarray(s, complex)
+        g = np.polyval(self.num, s) / np.polyval(self.den, s)
+        if self.delay:
+            g = g * np.exp(-s * self.delay)
+        return g
+
+    @property
+    def dc_type(self) -> int:
+        """Number of integrators (poles at s = 0) of G."""
+        d = self.den
+        k = 0
+        while k < d.size and d[d.size - 1 - k] == 0:
+            k += 1
+        return k
+
+
+def as_controller(obj) -> Controller:
+    """Return ``obj`` as a :class:`Controller` (a Controller or a python-control system)."""
+    if isinstance(obj, Controller):
+        return obj
+    return Controller.from_system(obj)

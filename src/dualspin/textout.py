@@ -1,0 +1,70 @@
+"""Plain-text rendering of analysis results for the terminal."""
+
+from __future__ import annotations
+
+import math
+
+from .analysis import Analysis
+from .vehicle import SLUG_FT2
+
+
+def _f(x, fmt="{:.4g}", unit=""):
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "NO"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf (uncoupled)" if x > 0 else "-inf"
+    s = fmt.format(x)
+    return f"{s} {unit}".rstrip()
+
+
+def analysis_text(a: Analysis) -> str:
+    """A readable table of the nutation, flex-mode and loop results."""
+    d = a.to_dict()
+    v = a.vehicle
+    out = [a.name or "dualspin analysis", ""]
+    if v.has_nutation:
+        out.append(f"vehicle: Ixx {v.Ixx / SLUG_FT2:.4g}, Iyy {v.Iyy / SLUG_FT2:.4g}, "
+                   f"Izz_payload {v.Izz_payload / SLUG_FT2:.4g}, Izz_rotor {v.Izz_rotor / SLUG_FT2:.4g}, "
+                   f"Ixz_payload {v.Ixz_payload / SLUG_FT2:.4g} slug ft^2; spin {v.spin_rate * 60 / (2 * math.pi):.4g} rpm")
+    else:
+        out.append(f"single-axis body: Izz_payload {v.Izz_payload / SLUG_FT2:.4g} slug ft^2")
+    rows = []
+    n = d["nutation"]
+    if n:
+        rows += [(None, "NUTATION"),
+                 ("r = Ixz^2/(Izz^P Ixx)", _f(n["r"])),
+                 ("omega_n (Eq. 5), |s_o| (Eq. 12)", f"{n['frequency_rad_s']:.5g}, {n['root_frequency_rad_s']:.5g} rad/s"),
+                 ("A, A-bar, phi = arg H(s_o) (Eq. 14)", f"{n['gain']:.4g}, {n['gain_bar']:.4g}, {n['phase_deg']:.1f} deg"),
+                 ("phase rule (180 < phi < 360)", "damps" if n["phase_stabilizes"] else "DRIVES nutation"),
+                 ("tau_dcs published Eq. 15", _f(n["tau_published_s"], unit="s")),
+                 ("tau_dcs corrected first order", _f(n["tau_closed_form_s"], unit="s")),
+                 ("tau_dcs exact root", _f(n["tau_exact_s"], unit="s")),
+                 ("damping ratio exact", _f(n["damping_ratio_exact"], "{:.4%}")),
+                 ("root identification", f"{n['root_identification']} (separation {n['root_separation']:.3g})")]
+        if n["tau_passive_s"] is not None:
+            rows += [("tau_passive", _f(n["tau_passive_s"], unit="s")),
+                     ("tau_net Eq. 21 / exact", f"{_f(n['tau_net_s'], unit='s')} / {_f(n['tau_net_exact_s'], unit='s')}"),
+                     ("Gyrostat condition Eq. 23", _f(n["gyrostat_condition_met"]))]
+        rows.append(("nutation stable", _f(n["stable"])))
+    for i, f in enumerate(d["flex_modes"]):
+        rows += [(None, f"FLEX MODE {i}: {f['frequency_hz']:.5g} Hz"),
+                 ("rho = delta^2/Izz^P", _f(f["rho"])),
+                 ("K, K-bar, alpha", f"{f['gain']:.4g}, {f['gain_bar']:.4g}, {f['phase_deg']:.1f} deg"),
+                 ("phase rule (180 < alpha < 360)", "damps" if f["phase_stabilizes"] else "DRIVES the mode"),
+                 ("damping ratio published Eq. 25", _f(f["damping_ratio_published"], "{:.4%}")),
+                 ("damping ratio corrected", _f(f["damping_ratio_closed_form"], "{:.4%}")),
+                 ("damping ratio exact root", _f(f["damping_ratio_exact"], "{:.4%}")),
+                 ("tau exact", _f(f["tau_exact_s"], unit="s")),
+                 ("mode stable", _f(f["stable"]))]
+    lp = d["loop"]
+    rows += [(None, "LOOP (margins of the rigid-body loop H = G/(Izz^P s^2))"),
+             ("gain margin", f"{_f(lp['gain_margin_db'], '{:.2f}', 'dB')} (upper {_f(lp['upper_gain_margin_db'], '{:.2f}', 'dB')}, lower {_f(lp['lower_gain_margin_db'], '{:.2f}', 'dB')})"),
+             ("phase margin", _f(lp["phase_margin_deg"], "{:.2f}", "deg")),
+             ("crossover", _f(lp["crossover_rad_s"], unit="rad/s")),
+             ("closed loop stable (all roots)", _f(lp["closed_loop_stable"]))]
+    w = max(len(k) for k, _ in rows if k)
+    for k, val in rows:
+        out.append(f"  {k.ljust(w)}  {val}" if k else f"\n{val}")
+    return "\n".join(out)

@@ -1,0 +1,185 @@
+"""Physical models: the dual-spin vehicle, its flexible modes, passive damping.
+
+Frozen, validated dataclasses in SI units (kg m^2, rad/s, s, Hz for
+``FlexMode.frequency``). Field names are the configuration keys of
+``design.md``; every validation error names the key, its value and the fix.
+
+Symbols follow Slafer & Marbach (1975), nomenclature and Eqs. (5), (9), (12), (24).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .errors import ModelError
+
+SLUG_FT2 = 1.3558179483314004  # kg m^2 per slug ft^2, for messages
+
+
+def _fmt_inertia(x: float) -> str:
+    return f"{x / SLUG_FT2:.6g} slug*ft**2"
+
+
+def _positive(value: float, key: str, what: str) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise ModelError(f"{what} must be positive and finite, got {value!r}", key)
+
+
+@dataclass(frozen=True)
+class FlexMode:
+    """One payload flexible mode in hybrid coordinates (Eq. 24).
+
+    ``J theta'' + delta q'' = T``, ``q'' + 2 zeta omega_f q' + omega_f^2 q + delta theta'' = 0``.
+
+    frequency: omega_f / 2 pi in Hz, the *zero* (cantilever) frequency of Eq. 24.
+    effective_inertia: delta_f^2 in kg m^2.
+    zeta: structural damping ratio (0 is the paper's conservative assumption).
+    """
+
+    frequency: float
+    effective_inertia: float
+    zeta: float = 0.0
+
+    def __post_init__(self):
+        _positive(self.frequency, "frequency", "mode frequency")
+        if not (self.effective_inertia >= 0 and math.isfinite(self.effective_inertia)):
+            raise ModelError(
+                f"effective inertia delta_f^2 must be >= 0, got {self.effective_inertia!r}",
+                "effective_inertia",
+            )
+        if not (0 <= self.zeta < 1):
+            raise ModelError(f"structural damping ratio must be in [0, 1), got {self.zeta!r}", "zeta")
+
+    @property
+    def omega(self) -> float:
+        """omega_f in rad/s."""
+        return 2.0 * math.pi * self.frequency
+
+
+@dataclass(frozen=True)
+class PassiveDamping:
+    """Passive nutation damping expressed by its time constant (Eqs. 20-23).
+
+    time_constant: tau_passive in s; negative for a dedamper (a Gyrostat's
+    rotor-side dissipation). The linear model realises it as the equivalent
+    transverse-rate damping that gives the uncoupled nutation mode the decay
+    rate 1/tau_passive exactly.
+    """
+
+    time_constant: float
+
+    def __post_init__(self):
+        t = self.time_constant
+        if t == 0 or not math.isfinite(t):
+            raise ModelError(f"must be non-zero and finite, got {t!r} s", "time_constant")
+
+    @property
+    def rate(self) -> float:
+        """sigma = 1/tau_passive in 1/s (negative for a dedamper)."""
+        return 1.0 / self.time_constant
+
+
+@dataclass(frozen=True)
+class DualSpinVehicle:
+    """A dual-spin spacecraft with despun payload, or a single-axis body.
+
+    All inertias in kg m^2, spin rate in rad/s. With ``Ixx``, ``Iyy``,
+    ``Izz_rotor`` and ``spin_rate`` all ``None`` the vehicle is a single-axis
+    body (the paper's second example): no nutation mode, flexible modes only.
+    """
+
+    Izz_payload: float
+    Ixx: float | None = None
+    Iyy: float | None = None
+    Izz_rotor: float | None = None
+    Ixz_payload: float = 0.0
+    spin_rate: float | None = None
+    flex_modes: tuple[FlexMode, ...] = field(default_factory=tuple)
+    passive: PassiveDamping | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "flex_modes", tuple(self.flex_modes))
+        _positive(self.Izz_payload, "vehicle.Izz_payload", "payload spin-axis inertia")
+        spin_keys = {"vehicle.Ixx": self.Ixx, "vehicle.Iyy": self.Iyy,
+                     "vehicle.Izz_rotor": self.Izz_rotor, "vehicle.spin_rate": self.spin_rate}
+        given = [k for k, v in spin_keys.items() if v is not None]
+        if given and len(given) < len(spin_keys):
+            missing = [k for k in spin_keys if k not in given]
+            raise ModelError(
+                f"a dual-spin vehicle needs {', '.join(spin_keys)}; missing "
+                f"{', '.join(missing)} (omit all four for a single-axis body)",
+                missing[0],
+            )
+        if self.has_nutation:
+            _positive(self.Ixx, "vehicle.Ixx", "transverse inertia")
+            _positive(self.Iyy, "vehicle.Iyy", "transverse inertia")
+            _positive(self.Izz_rotor, "vehicle.Izz_rotor", "rotor spin-axis inertia")
+            if self.spin_rate == 0:
+                raise ModelError(
+                    "spin rate is 0: a dual-spin vehicle needs a spinning rotor "
+                    "(omit the rotor keys for a single-axis body)", "vehicle.spin_rate")
+            _positive(self.spin_rate, "vehicle.spin_rate", "rotor spin rate")
+            if not math.isfinite(self.Ixz_payload):
+                raise ModelError("must be finite", "vehicle.Ixz_payload")
+            if self.r >= 1:
+                raise ModelError(
+                    f"Ixz_payload = {_fmt_inertia(self.Ixz_payload)} makes "
+                    f"r = Ixz^2/(Izz_payload Ixx) = {self.r:.4g} >= 1: the inertia matrix "
+                    "is not positive definite", "vehicle.Ixz_payload")
+        elif self.Ixz_payload != 0:
+            raise ModelError("a single-axis body has no product of inertia coupling; "
+                             "give Ixx, Iyy, Izz_rotor and spin_rate too", "vehicle.Ixz_payload")
+        for i, m in enumerate(self.flex_modes):
+            if not isinstance(m, FlexMode):
+                raise ModelError(f"expected a FlexMode, got {type(m).__name__}", f"flex_modes.{i}")
+        rho = sum(self.rhos)
+        if self.r + rho >= 1:
+            i = len(self.flex_modes) - 1
+            raise ModelError(
+                f"r + sum(delta_f^2/Izz_payload) = {self.r + rho:.4g} >= 1: the payload "
+                "mass matrix is not positive definite (modal effective inertias exceed the "
+                "payload inertia)", f"flex_modes.{i}.effective_inertia")
+
+    # --- derived quantities -------------------------------------------------
+    @property
+    def has_nutation(self) -> bool:
+        """True for a dual-spin vehicle, False for a single-axis body."""
+        return self.spin_rate is not None
+
+    @property
+    def I_T(self) -> float:
+        """Effective transverse inertia sqrt(Ixx Iyy) (nomenclature)."""
+        return math.sqrt(self.Ixx * self.Iyy) if self.has_nutation else math.nan
+
+    @property
+    def rotor_momentum(self) -> float:
+        """h = Izz^R omega_so, the rotor's spin angular momentum (N m s)."""
+        return self.Izz_rotor * self.spin_rate if self.has_nutation else 0.0
+
+    @property
+    def omega_n(self) -> float:
+        """Uncoupled nutation frequency omega_n = Izz^R omega_so / I_T (Eq. 5), rad/s."""
+        return self.rotor_momentum / self.I_T if self.has_nutation else math.nan
+
+    @property
+    def r(self) -> float:
+        """Inertial coupling parameter r = (Ixz^P)^2 / (Izz^P Ixx) (nomenclature; Eq. 9 corrected)."""
+        if not self.has_nutation:
+            return 0.0
+        return self.Ixz_payload**2 / (self.Izz_payload * self.Ixx)
+
+    @property
+    def s_o(self) -> complex:
+        """Open-loop nutation root j omega_n / sqrt(1 - r) (Eq. 12), upper half plane."""
+        return 1j * self.omega_n / math.sqrt(1.0 - self.r)
+
+    @property
+    def rhos(self) -> tuple[float, ...]:
+        """rho_f = delta_f^2 / Izz^P for each flexible mode (Eq. 24)."""
+        return tuple(m.effective_inertia / self.Izz_payload for m in self.flex_modes)
+
+    @property
+    def is_gyrostat(self) -> bool:
+        """Rotor spins about the axis of minimum inertia: Izz^R < I_T (Sec. I)."""
+        return self.has_nutation and self.Izz_rotor < self.I_T
