@@ -444,3 +444,25 @@ def test_analyze_json_subprocess(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     _check_analysis_json(_strict_loads(p.stdout), "paper_pointing_no_notch")
+
+
+@pytest.mark.parametrize("argv", [["analyze"], ["analyze", "x.toml", "--bogus"], ["frobnicate"], []])
+def test_usage_errors_are_one_line(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "error:" in err
+
+
+def test_internal_errors_are_one_line_without_traceback(monkeypatch, capsys):
+    import dualspin.analysis
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr(dualspin.analysis, "analyze", boom)
+    monkeypatch.delenv("DUALSPIN_DEBUG", raising=False)
+    assert main(["analyze", "paper_despin"]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "internal error" in err and "Traceback" not in err

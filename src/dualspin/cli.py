@@ -77,15 +77,22 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit status 2, no usage dump)."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="dualspin",
         description="Despin-loop interaction with nutation and flexible modes "
                     "(Slafer & Marbach 1975): closed form and exact.")
     p.add_argument("--version", action="version", version=f"dualspin {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     a = sub.add_parser("analyze", help="nutation and flex-mode interaction, loop margins",
                        description="Analyse one design: closed forms (published, corrected), "
@@ -115,6 +122,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dualspin: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # a bug, not bad input: one line, traceback on request
+        if os.environ.get("DUALSPIN_DEBUG"):
+            raise
+        print(f"dualspin: internal error: {type(e).__name__}: {e} "
+              "(set DUALSPIN_DEBUG=1 for a traceback; please report it)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

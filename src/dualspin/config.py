@@ -115,15 +115,29 @@ def vehicle_from_dict(d: dict) -> DualSpinVehicle:
         try:
             modes.append(FlexMode(**q))
         except DualSpinError as e:
-            raise e.rekeyed(key) from None
+            raise _with_input(e.rekeyed(key), d) from None
     passive = None
     if "passive" in d:
         q = _quantities(_table(d["passive"], "passive"), PASSIVE_KEYS, "passive", ("time_constant",))
         try:
             passive = PassiveDamping(**q)
         except DualSpinError as e:
-            raise e.rekeyed("passive") from None
-    return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, **vq)
+            raise _with_input(e.rekeyed("passive"), d) from None
+    try:
+        return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, **vq)
+    except DualSpinError as e:
+        raise _with_input(e, d) from None
+
+
+def _with_input(e: DualSpinError, d: dict) -> DualSpinError:
+    """The error with the value as the user wrote it appended (messages quote SI values)."""
+    try:
+        raw = get_path(d, e.key) if e.key else None
+    except ConfigError:
+        raw = None
+    if isinstance(raw, str):
+        return type(e)(f"{e.message} (given {raw!r})", e.key)
+    return e
 
 
 def design_from_dict(d: dict, source: str = "") -> Design:

@@ -135,7 +135,7 @@ class DualSpinVehicle:
                 raise ModelError(f"expected a FlexMode, got {type(m).__name__}", f"flex_modes.{i}")
         rho = sum(self.rhos)
         if self.r + rho >= 1:
-            i = len(self.flex_modes) - 1
+            i = max(range(len(self.rhos)), key=self.rhos.__getitem__) if self.rhos else 0
             raise ModelError(
                 f"r + sum(delta_f^2/Izz_payload) = {self.r + rho:.4g} >= 1: the payload "
                 "mass matrix is not positive definite (modal effective inertias exceed the "
