@@ -24,15 +24,15 @@ Eq. (20) for the closed forms; ``tau_dcs_*`` are the interaction alone.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from . import batch
 from . import interaction as ix
 from .compensators import Controller, as_controller
 from .margins import Margins, rigid_loop_margins
-from .plant import stiffness_values
-from .roots import ModeRoot, closed_loop_eigenvalues, is_stable, mode_roots, tau_of_root
+from .roots import ModeRoot, closed_loop_eigenvalues, is_stable, mode_roots
 from .vehicle import DualSpinVehicle
 
 MODELS = {
@@ -48,8 +48,7 @@ MODELS = {
 def composite_loop(vehicle: DualSpinVehicle, controller: Controller, s, exclude: int | None):
     """H_k(s) = G(s) W'(s) / (Izz^P s^2 S'(s)): the loop without dipole ``exclude`` (Eq. 24 product)."""
     s = np.asarray(s, complex)
-    W, S = stiffness_values(vehicle, s, 1.0, "eq24", passive=False, exclude=exclude)
-    return controller(s) * W / (vehicle.Izz_payload * s * s * S)
+    return batch.composite_loop(batch.Batch.of(vehicle, controller), s.reshape(-1), exclude).reshape(s.shape)
 
 
 @dataclass(frozen=True)
@@ -64,13 +63,10 @@ class ClosedForm:
     tau_corrected: float
 
     @classmethod
-    def at(cls, vehicle, controller, k: int, coupling: float, omega: float) -> "ClosedForm":
-        so = complex(ix.open_loop_root(coupling, omega))
-        H = complex(composite_loop(vehicle, controller, so, exclude=k))
-        A, phi = abs(H), np.angle(H)
-        return cls(coupling, omega, abs(so), H,
-                   float(ix.tau_published(coupling, omega, A, phi)),
-                   float(ix.tau_corrected(coupling, omega, A, phi)))
+    def from_arrays(cls, m: "batch.ModeArrays", i: int = 0) -> "ClosedForm":
+        """Point ``i`` of a mode's vectorised closed forms (:func:`dualspin.batch.closed_forms`)."""
+        return cls(float(m.coupling[i]), float(m.omega[i]), float(abs(ix.open_loop_root(m.coupling[i], m.omega[i]))),
+                   complex(m.H[i]), float(m.tau_published[i]), float(m.tau_corrected[i]))
 
     @property
     def gain(self) -> float:
@@ -269,16 +265,14 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
         with_p = mode_roots(v, c, "coupled", passive=True, eigenvalues=eig)[0]
     else:
         eig, with_p = eig_np, None
+    cfs = [ClosedForm.from_arrays(m) for m in batch.closed_forms(batch.Batch.of(v, c))]
     k = 0
     nut = None
     if v.has_nutation:
-        cf = ClosedForm.at(v, c, 0, v.r, v.omega_n)
-        nut = NutationResult(cf, exact[0], exact24[0], with_p,
+        nut = NutationResult(cfs[0], exact[0], exact24[0], with_p,
                              v.passive.time_constant if v.passive else None, v.is_gyrostat)
         k = 1
-    flex = []
-    for i, (m, rho) in enumerate(zip(v.flex_modes, v.rhos)):
-        cf = ClosedForm.at(v, c, k + i, rho, m.omega)
-        flex.append(FlexModeResult(m.frequency, m.zeta, cf, exact[k + i], exact24[k + i]))
+    flex = [FlexModeResult(m.frequency, m.zeta, cfs[k + i], exact[k + i], exact24[k + i])
+            for i, m in enumerate(v.flex_modes)]
     loop = LoopResult(eig, rigid_loop_margins(v.Izz_payload, c))
     return Analysis(v, c, nut, flex, loop, name)

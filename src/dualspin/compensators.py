@@ -61,26 +61,47 @@ def _zeta(p: dict, k: str, key: str) -> float:
     return v
 
 
-def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator (highest power first) of one rational stage."""
+def stage_coefficients(stype: str, p: dict) -> tuple[list, list]:
+    """Numerator and denominator coefficients (highest power first) of a rational stage.
+
+    No validation; every parameter may be a float or an array (a batch of
+    designs), and so is every coefficient returned. ``tf`` takes lists.
+    """
     if stype == "lead":
-        return np.array([_pos(params, "tau", key), 1.0]), np.array([1.0])
+        return [p["tau"], 1.0], [1.0]
     if stype == "leadlag":
-        return (np.array([_pos(params, "tau1", key), 1.0]),
-                np.array([_pos(params, "tau2", key), 1.0]))
+        return [p["tau1"], 1.0], [p["tau2"], 1.0]
     if stype == "integral":
-        return np.array([1.0, _pos(params, "omega", key)]), np.array([1.0, 0.0])
+        return [1.0, p["omega"]], [1.0, 0.0]
     if stype == "lowpass1":
-        w = _pos(params, "omega", key)
-        return np.array([w]), np.array([1.0, w])
+        return [p["omega"]], [1.0, p["omega"]]
     if stype == "lowpass2":
-        w, z = _pos(params, "omega", key), _zeta(params, "zeta", key)
-        return np.array([w * w]), np.array([1.0, 2 * z * w, w * w])
+        w, z = p["omega"], p["zeta"]
+        return [w * w], [1.0, 2 * z * w, w * w]
     if stype == "biquad":
-        wn, zn = _pos(params, "omega_num", key), _zeta(params, "zeta_num", key)
-        wd, zd = _pos(params, "omega_den", key), _zeta(params, "zeta_den", key)
+        wn, zn, wd, zd = p["omega_num"], p["zeta_num"], p["omega_den"], p["zeta_den"]
         k = wd * wd / (wn * wn)
-        return k * np.array([1.0, 2 * zn * wn, wn * wn]), np.array([1.0, 2 * zd * wd, wd * wd])
+        return [k, k * 2 * zn * wn, k * wn * wn], [1.0, 2 * zd * wd, wd * wd]
+    if stype == "tf":
+        return list(p["num"]), list(p["den"])
+    raise ControllerError(
+        f"unknown stage type {stype!r}; expected one of {', '.join(STAGE_KEYS)}", "type")
+
+
+def poly_mul(a: list, b: list) -> list:
+    """Product of two polynomials given as coefficient lists (entries may be arrays)."""
+    out = [0.0] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            out[i + j] = out[i + j] + x * y
+    return out
+
+
+def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
+    """Validated numerator and denominator (highest power first) of one rational stage."""
+    if stype not in STAGE_KEYS or stype == "delay":
+        raise ControllerError(
+            f"unknown stage type {stype!r}; expected one of {', '.join(STAGE_KEYS)}", f"{key}.type")
     if stype == "tf":
         num = np.atleast_1d(np.asarray(params["num"], float))
         den = np.atleast_1d(np.asarray(params["den"], float))
@@ -92,8 +113,10 @@ def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.
         if num.size == 0:
             raise ControllerError("numerator is zero (the loop would be open)", f"{key}.num")
         return num, den
-    raise ControllerError(
-        f"unknown stage type {stype!r}; expected one of {', '.join(STAGE_KEYS)}", f"{key}.type")
+    checked = {k: (_zeta if STAGE_KEYS[stype][k] == "dimensionless" else _pos)(params, k, key)
+               for k in STAGE_KEYS[stype]}
+    n, d = stage_coefficients(stype, checked)
+    return np.array(n, float), np.array(d, float)
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ independently from the mass matrix; the tests check it against
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import control
 import numpy as np
@@ -36,27 +36,80 @@ from .vehicle import DualSpinVehicle
 MODELS = ("coupled", "eq24")
 
 
+class PlantParams(NamedTuple):
+    """The plant's parameters as SI arrays of one shape (a scalar design or a batch of N).
+
+    ``delta2``, ``zeta`` and ``omega_f`` have a leading axis over the flexible modes.
+    """
+
+    nutation: bool
+    Izz: np.ndarray
+    Ixx: np.ndarray
+    Iyy: np.ndarray
+    Ixz: np.ndarray
+    h: np.ndarray            # rotor momentum Izz^R omega_so
+    sigma: np.ndarray        # passive damping rate 1/tau_passive (0: none)
+    delta2: np.ndarray       # (m, ...) modal effective inertias
+    zeta: np.ndarray         # (m, ...)
+    omega_f: np.ndarray      # (m, ...) rad/s
+
+    @property
+    def omega_n(self):
+        """Eq. (5)."""
+        return self.h / np.sqrt(self.Ixx * self.Iyy)
+
+    @property
+    def r(self):
+        """(Ixz^P)^2 / (Izz^P Ixx)."""
+        return self.Ixz**2 / (self.Izz * self.Ixx)
+
+    @property
+    def rho(self):
+        """(m, ...) delta_f^2 / Izz^P."""
+        return self.delta2 / self.Izz
+
+
+def plant_params(vehicle: DualSpinVehicle, passive: bool = True) -> PlantParams:
+    """The :class:`PlantParams` of one vehicle (0-d arrays)."""
+    v = vehicle
+    nut = v.has_nutation
+    sig = v.passive.rate if (passive and v.passive and nut) else 0.0
+    f = np.array
+    m = v.flex_modes
+    return PlantParams(nut, f(v.Izz_payload), f(v.Ixx if nut else np.nan), f(v.Iyy if nut else np.nan),
+                       f(v.Ixz_payload), f(v.rotor_momentum), f(sig),
+                       f([x.effective_inertia for x in m], float), f([x.zeta for x in m], float),
+                       f([x.omega for x in m], float))
+
+
+def _as_params(obj, passive: bool) -> PlantParams:
+    return obj if isinstance(obj, PlantParams) else plant_params(obj, passive)
+
+
+def _coefs(*c):
+    return np.stack(np.broadcast_arrays(*[np.asarray(x, float) for x in c]))
+
+
 @dataclass(frozen=True)
 class Dipole:
-    """One mode's uncoupled polynomial ``w`` and coupling polynomial ``c`` (highest power first)."""
+    """One mode's uncoupled polynomial ``w`` and coupling polynomial ``c`` (highest power first;
+    each coefficient an array for a batch)."""
 
     name: str
     w: np.ndarray
     c: np.ndarray
 
 
-def dipoles(vehicle: DualSpinVehicle, passive: bool = True) -> list[Dipole]:
-    """The dipoles of ``vehicle``: nutation first (if any), then each flexible mode."""
+def dipoles(vehicle, passive: bool = True) -> list[Dipole]:
+    """The dipoles of a vehicle (or :class:`PlantParams`): nutation first (if any), then each mode."""
+    p = _as_params(vehicle, passive)
     out = []
-    if vehicle.has_nutation:
-        sig = vehicle.passive.rate if (passive and vehicle.passive) else 0.0
-        wn2 = vehicle.omega_n**2
-        out.append(Dipole("nutation", np.array([1.0, 2 * sig, sig * sig + wn2]),
-                          vehicle.r * np.array([1.0, sig, 0.0])))
-    for i, (m, rho) in enumerate(zip(vehicle.flex_modes, vehicle.rhos)):
-        w = m.omega
-        out.append(Dipole(f"flex_modes.{i}", np.array([1.0, 2 * m.zeta * w, w * w]),
-                          rho * np.array([1.0, 0.0, 0.0])))
+    if p.nutation:
+        sig, wn2, r = p.sigma, p.omega_n**2, p.r
+        out.append(Dipole("nutation", _coefs(1.0, 2 * sig, sig * sig + wn2), _coefs(r, r * sig, 0.0)))
+    for i in range(len(p.delta2)):
+        w, rho = p.omega_f[i], p.rho[i]
+        out.append(Dipole(f"flex_modes.{i}", _coefs(1.0, 2 * p.zeta[i] * w, w * w), _coefs(rho, 0.0, 0.0)))
     return out
 
 
@@ -92,24 +145,6 @@ def stiffness_polynomials(vehicle: DualSpinVehicle, model: str = "coupled",
     dps = dipoles(vehicle, passive)
     return _combine([d.w for d in dps], [d.c for d in dps], model,
                     np.polymul, np.polysub, np.array([1.0]))
-
-
-def stiffness_values(vehicle: DualSpinVehicle, s, eps=1.0, model: str = "coupled",
-                     passive: bool = True, exclude: int | None = None):
-    """Evaluate (W(s), S(s; eps)) at complex ``s`` (broadcasts).
-
-    ``eps`` scales every coupling (r and each rho): at eps = 0 each mode
-    sits at its uncoupled root, at eps = 1 the model is the real one; this is
-    the homotopy used to identify roots. Exact at the uncoupled roots
-    themselves (no division by w_k). ``exclude`` drops one dipole (the mode
-    of interest) from both W and S, leaving the composite loop of the
-    closed form.
-    """
-    s = np.asarray(s, complex)
-    dps = [d for k, d in enumerate(dipoles(vehicle, passive)) if k != exclude]
-    return _combine([np.polyval(d.w, s) for d in dps],
-                    [eps * np.polyval(d.c, s) for d in dps], model,
-                    np.multiply, np.subtract, np.ones_like(s))
 
 
 def plant_tf(vehicle: DualSpinVehicle, model: str = "coupled", passive: bool = True) -> control.TransferFunction:
@@ -163,6 +198,42 @@ def state_names(vehicle: DualSpinVehicle, rotor: bool = False) -> list[str]:
     return names
 
 
+def state_matrices(p: PlantParams) -> tuple[np.ndarray, np.ndarray, int]:
+    """Stacked (A, B) of the plant for every design of ``p`` (shape (..., n, n) and (..., n)),
+    in the state order of :func:`state_names`, and the index of theta_z. See :func:`state_space`."""
+    nm = len(p.delta2)
+    shape = np.broadcast(p.Izz, p.Ixx, p.Ixz, p.h, p.sigma, *p.delta2, *p.omega_f).shape
+    iz = 2 if p.nutation else 0
+    nv = iz + 1 + nm                               # velocities [wx, wy]?, wz, eta_1..eta_m
+    M = np.zeros(shape + (nv, nv))
+    Fv = np.zeros(shape + (nv, nv))                # generalised force from velocities
+    Fp = np.zeros(shape + (nv, 1 + nm))            # ... from positions theta, q_1..q_m
+    if p.nutation:
+        M[..., 0, 0], M[..., 1, 1] = p.Ixx, p.Iyy
+        M[..., 0, iz] = M[..., iz, 0] = -p.Ixz
+        Fv[..., 0, 1], Fv[..., 1, 0] = -p.h, p.h
+        Fv[..., 0, 0], Fv[..., 1, 1] = -p.Ixx * p.sigma, -p.Iyy * p.sigma
+    M[..., iz, iz] = p.Izz
+    for i in range(nm):
+        j = iz + 1 + i
+        M[..., iz, j] = M[..., j, iz] = np.sqrt(p.delta2[i])
+        M[..., j, j] = 1.0
+        Fv[..., j, j] = -2 * p.zeta[i] * p.omega_f[i]
+        Fp[..., j, 1 + i] = -p.omega_f[i] ** 2
+    Minv = np.linalg.inv(M)
+    # state order: [wx, wy]?, theta, wz, (q_i, q_i_dot)...
+    pos = [iz] + [iz + 2 + 2 * i for i in range(nm)]
+    vel = ([0, 1] if p.nutation else []) + [iz + 1] + [iz + 3 + 2 * i for i in range(nm)]
+    n = iz + 2 + 2 * nm
+    A = np.zeros(shape + (n, n))
+    B = np.zeros(shape + (n,))
+    A[..., np.ix_(vel, vel)[0], np.ix_(vel, vel)[1]] = Minv @ Fv
+    A[..., np.ix_(vel, pos)[0], np.ix_(vel, pos)[1]] = Minv @ Fp
+    B[..., vel] = Minv[..., :, iz]
+    A[..., pos, vel[iz:]] = 1.0
+    return A, B, iz
+
+
 def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = False) -> control.StateSpace:
     """Linear state space of Eqs. (1)-(4) plus hybrid-coordinate modes, input T_z, output theta_z.
 
@@ -179,56 +250,14 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
     it is left out unless asked for, since its pole at s = 0 is not part of
     the loop.
     """
-    v = vehicle
-    nm = len(v.flex_modes)
-    nut = v.has_nutation
-    # generalised velocities: [wx, wy]? , wz, eta_1..eta_m ; positions: theta, q_1..q_m
-    nv = (2 if nut else 0) + 1 + nm
-    iz = 2 if nut else 0
-    M = np.zeros((nv, nv))
-    Fv = np.zeros((nv, nv))       # force from velocities
-    Fp = np.zeros((nv, 1 + nm))   # force from positions
-    Bv = np.zeros(nv)
-    if nut:
-        h = v.rotor_momentum
-        sig = v.passive.rate if (passive and v.passive) else 0.0
-        M[0, 0], M[1, 1] = v.Ixx, v.Iyy
-        M[0, iz] = M[iz, 0] = -v.Ixz_payload
-        Fv[0, 1], Fv[1, 0] = -h, h
-        Fv[0, 0], Fv[1, 1] = -v.Ixx * sig, -v.Iyy * sig
-    M[iz, iz] = v.Izz_payload
-    Bv[iz] = 1.0
-    for i, m in enumerate(v.flex_modes):
-        j = iz + 1 + i
-        d = math.sqrt(m.effective_inertia)
-        M[iz, j] = M[j, iz] = d
-        M[j, j] = 1.0
-        Fv[j, j] = -2 * m.zeta * m.omega
-        Fp[j, 1 + i] = -m.omega**2
-    Minv = np.linalg.inv(M)
-    # assemble in the order of state_names
+    A, B, iz = state_matrices(plant_params(vehicle, passive))
+    B = B[:, None]
     names = state_names(vehicle)
-    n = len(names)
-    pos_idx = [names.index("theta_z")] + [names.index(f"q{i}") for i in range(nm)]
-    vel_idx = (([0, 1] if nut else []) + [names.index("omega_z")]
-               + [names.index(f"q{i}_dot") for i in range(nm)])
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
-    Av = Minv @ Fv
-    Ap = Minv @ Fp
-    for a, ia in enumerate(vel_idx):
-        for b, ib in enumerate(vel_idx):
-            A[ia, ib] = Av[a, b]
-        for b, ib in enumerate(pos_idx):
-            A[ia, ib] = Ap[a, b]
-        B[ia, 0] = (Minv @ Bv)[a]
-    for p, vi in zip(pos_idx, vel_idx[iz:]):
-        A[p, vi] = 1.0
-    C = np.zeros((1, n))
-    C[0, names.index("theta_z")] = 1.0
-    if rotor and nut:
+    C = np.zeros((1, len(names)))
+    C[0, iz] = 1.0
+    if rotor and vehicle.has_nutation:
         A = np.pad(A, ((0, 1), (0, 1)))
-        B = np.vstack([B, [[-1.0 / v.Izz_rotor]]])
+        B = np.vstack([B, [[-1.0 / vehicle.Izz_rotor]]])
         C = np.pad(C, ((0, 0), (0, 1)))
         names = names + ["omega_s"]
     return control.ss(A, B, C, 0, states=names, inputs=["T_z"], outputs=["theta_z"])

@@ -38,31 +38,36 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from .compensators import Controller, as_controller
-from .plant import dipoles, state_space, stiffness_values
+from .compensators import as_controller
+from .plant import dipoles, state_space
 from .vehicle import DualSpinVehicle
 
 PADE_ORDER = 8
 
 
 class CharacteristicFunction:
-    """Phi(s; eps) of the closed loop; callable on complex scalars or arrays."""
+    """Phi(s; eps) of the closed loop for one design; callable on complex scalars or arrays.
+
+    A thin wrapper of :func:`dualspin.batch.characteristic` on a one-point batch,
+    so the scalar and vectorised solvers share one characteristic function.
+    """
 
     def __init__(self, vehicle: DualSpinVehicle, controller, model: str = "coupled",
                  passive: bool = True):
+        from .batch import Batch
+
         self.vehicle = vehicle
         self.controller = as_controller(controller)
         self.model = model
         self.passive = passive
+        self._batch = Batch.of(vehicle, self.controller)
 
     def __call__(self, s, eps=1.0):
+        from .batch import characteristic
+
         s = np.asarray(s, complex)
-        c = self.controller
-        W, S = stiffness_values(self.vehicle, s, eps, self.model, self.passive)
-        ng = np.polyval(c.num, s)
-        if c.delay:
-            ng = ng * np.exp(-s * c.delay)
-        return self.vehicle.Izz_payload * s * s * np.polyval(c.den, s) * S + ng * W
+        out = characteristic(self._batch, s.reshape(-1), eps, self.model, self.passive).v
+        return out.reshape(s.shape) if s.ndim else complex(out[0])
 
 
 def newton(f, s0: complex, tol: float = 1e-13, maxiter: int = 40) -> tuple[complex, bool, int]:
