@@ -94,6 +94,8 @@ class Batch:
     delay: np.ndarray
     has_passive: bool = False
     values: dict = field(default_factory=dict)   # the SI parameter arrays it was built from
+    valid: np.ndarray | None = None              # physical points (make_batch(collect_invalid=True))
+    invalid: dict = field(default_factory=dict)  # key -> number of points that failed its check
 
     @classmethod
     def of(cls, vehicle, controller) -> "Batch":
@@ -117,18 +119,35 @@ class Batch:
                      self.has_passive)
 
 
-def _check(mask, key, values, what):
-    bad = ~mask
-    if np.any(bad):
-        i = int(np.argmax(bad))
+class _Checks:
+    """Physical-validity checks: raise on the first failure, or collect a validity mask."""
+
+    def __init__(self, shape, collect: bool):
+        self.valid = np.ones(shape, bool)
+        self.collect = collect
+        self.failed: dict[str, int] = {}
+
+    def __call__(self, mask, key, values, what):
+        mask = np.broadcast_to(mask, self.valid.shape)
+        bad = ~mask
+        if not np.any(bad):
+            return
+        if self.collect:
+            self.valid &= mask
+            self.failed[key] = self.failed.get(key, 0) + int(bad.sum())
+            return
+        i = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
         v = np.broadcast_to(values, mask.shape)[i]
         raise ConfigError(f"{what} at {int(bad.sum())} of {bad.size} points (first: {v:.6g} SI)", key)
 
 
-def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: int | None = None) -> Batch:
+def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: int | None = None,
+               collect_invalid: bool = False) -> Batch:
     """A :class:`Batch` of ``design`` with the parameters in ``values`` (SI arrays) varied.
 
-    Non-physical points raise :class:`ConfigError` naming the key and counting them.
+    Non-physical points raise :class:`ConfigError` naming the key and counting
+    them; with ``collect_invalid`` they are marked in ``Batch.valid`` instead
+    (their results are meaningless) and counted per key in ``Batch.invalid``.
     """
     p = dict(design_parameters(design))
     values = {k: np.asarray(val, float) for k, val in (values or {}).items()}
@@ -142,6 +161,7 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
     g = lambda k, default=0.0: np.broadcast_to(np.asarray(p.get(k, default), float), shape)  # noqa: E731
     v = design.vehicle
     nut = v.has_nutation
+    _check = _Checks(shape, collect_invalid)
     Izz = g("vehicle.Izz_payload")
     _check(Izz > 0, "vehicle.Izz_payload", Izz, "payload inertia must be positive")
     if nut:
@@ -172,19 +192,22 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
         _check(d2[i] >= 0, f"flex_modes.{i}.effective_inertia", d2[i], "must be >= 0")
         _check((z[i] >= 0) & (z[i] < 1), f"flex_modes.{i}.zeta", z[i], "must be in [0, 1)")
     if m:
-        _check(r + (d2 / Izz).sum(0) < 1, f"flex_modes.{int(np.argmax(d2.max(axis=tuple(range(1, d2.ndim))) if d2.ndim > 1 else d2))}.effective_inertia",
-               d2[0], "r + sum(delta_f^2/Izz_payload) >= 1 (mass matrix not positive definite)")
+        big = int(np.argmax([np.max(x) for x in d2]))
+        _check(r + (d2 / Izz).sum(0) < 1, f"flex_modes.{big}.effective_inertia", d2[big],
+               "r + sum(delta_f^2/Izz_payload) >= 1 (mass matrix not positive definite)")
     h = Izr * spin if nut else np.zeros(shape)
     plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f)
-    num, den, delay = _controller(design, g, shape)
+    num, den, delay = _controller(design, g, shape, _check)
     flat = lambda a: np.asarray(a).reshape(np.shape(a)[:np.ndim(a) - len(shape)] + (N,))  # noqa: E731
     b = Batch(N, PlantParams(nut, *[flat(x) for x in plant[1:]]), [flat(np.broadcast_to(c, shape)) for c in num],
               [flat(np.broadcast_to(c, shape)) for c in den], flat(delay), has_passive,
               {k: flat(np.broadcast_to(val, shape)) for k, val in values.items()})
+    b.valid = flat(_check.valid)
+    b.invalid = _check.failed
     return b
 
 
-def _controller(design: Design, g, shape):
+def _controller(design: Design, g, shape, _check):
     c = design.controller
     if c.gain is None:  # a python-control system: fixed polynomials
         return list(c.num), list(c.den), np.full(shape, c.delay)
@@ -207,8 +230,8 @@ def _controller(design: Design, g, shape):
         n_, d_ = stage_coefficients(st.type, prm)
         num, den = poly_mul(num, n_), poly_mul(den, d_)
     lead = np.broadcast_to(den[0], shape)
-    if np.any(lead == 0):
-        raise ConfigError("leading denominator coefficient is zero at some points", "controller.stages")
+    _check(lead != 0, "controller.stages", lead, "leading denominator coefficient is zero")
+    lead = np.where(lead == 0, 1.0, lead)
     return [x / lead for x in num], [x / lead for x in den], delay
 
 

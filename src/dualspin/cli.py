@@ -13,6 +13,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from .errors import DualSpinError
 
 EXIT_BAD_INPUT = 2
@@ -50,6 +52,194 @@ def write_atomic(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+MAX_IN_MEMORY = 2_000_000
+
+
+def _client(args):
+    if not getattr(args, "dask", None):
+        return None
+    from .distributed import connect
+    return connect(args.dask)
+
+
+def _positive_int(name):
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {v}")
+        return v
+    return conv
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    return f"{v:.10g}"
+
+
+class _CsvSink:
+    """Streams sweep chunks into a CSV file written atomically (temp file, renamed at the end)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        self.f = os.fdopen(fd, "w", encoding="utf-8")
+        self.header = None
+
+    def write(self, values: dict, cols: dict) -> None:
+        data = {**values, **cols}
+        if self.header is None:
+            self.header = list(data)
+            self.f.write(",".join(self.header) + "\n")
+        arrs = [np.asarray(data[k]) for k in self.header]
+        fmt = ",".join("%d" if a.dtype == bool or a.dtype.kind in "iu" else "%.10g" for a in arrs)
+        rows = zip(*[a.astype(int).tolist() if a.dtype == bool else a.tolist() for a in arrs])
+        self.f.write("\n".join(fmt % r for r in rows) + "\n")
+
+    def commit(self) -> None:
+        self.f.close()
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        self.f.close()
+        Path(self.tmp).unlink(missing_ok=True)
+
+
+def cmd_sweep(args) -> int:
+    import time
+
+    from . import sweep as sw
+    from .config import load
+    from .units import si_unit
+    from .progress import Progress
+
+    d = load(args.config)
+    axes = [sw.parse_vary(d, v) for v in args.vary]
+    total = int(np.prod([a.n for a in axes]))
+    keep = args.json or args.plot or (total <= 60 and not args.csv)
+    if keep and total > MAX_IN_MEMORY:
+        raise DualSpinError(f"{total} points are too many for --json/--plot/the terminal table "
+                            f"(limit {MAX_IN_MEMORY}); stream them with --csv F", "--vary")
+    if args.y and not args.plot:
+        raise DualSpinError("--y only applies with --plot", "--y")
+    client = _client(args)
+    sink = _CsvSink(args.csv) if args.csv else None
+    bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
+    t0 = time.perf_counter()
+    try:
+        with Progress(total, "sweep") as prog:
+            for i0, values, cols in sw.run(d, axes, args.exact, chunk=args.chunk, workers=args.workers,
+                                           client=client, progress=prog):
+                bf.feed(i0, cols)
+                summ.feed(cols)
+                if sink:
+                    sink.write(values, cols)
+                if keep:
+                    parts.append({**values, **cols})
+        if sink:
+            sink.commit()
+    except BaseException:
+        if sink:
+            sink.abort()
+        raise
+    finally:
+        if client is not None:
+            from .distributed import close
+            close(client)
+    elapsed = time.perf_counter() - t0
+    result = None
+    if keep:
+        columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        result = sw.SweepResult(axes, columns, bf.found, args.exact)
+    if args.plot:
+        from . import plots
+        try:
+            fig = plots.sweep_figure(result, args.y, title=d.name)
+        except KeyError:
+            raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(result.columns)}",
+                                "--y") from None
+        tmp = Path(args.plot)
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        part = tmp.with_name(f".{tmp.name}.part{tmp.suffix}")
+        plots.save(fig, part)
+        os.replace(part, tmp)
+    if args.json:
+        print(dumps(result.to_dict()))
+        return 0
+    print(f"{d.name}: {total} points ({' x '.join(f'{a.key}[{a.n}]' for a in axes)}), "
+          f"{'exact roots + closed form' if args.exact else 'closed form'}, {elapsed:.2f} s")
+    if result is not None and total <= 60:
+        show = [a.key for a in axes] + [k for k in result.columns if k.endswith(
+            ("tau_closed_form_s", "tau_exact_s", "damping_ratio_closed_form", "damping_ratio_exact", ".stable"))]
+        print("  ".join(f"{k:>22}" for k in show))
+        for row in zip(*[result.columns[k].tolist() for k in show]):
+            print("  ".join(f"{_fmt(v):>22}" for v in row))
+    else:
+        s = summ.to_dict()
+        for k, n in s["unstable_points"].items():
+            print(f"  {k}: {n} of {s['points']} points unstable")
+        for k, (lo, hi) in s["ranges"].items():
+            if k.endswith(("tau_closed_form_s", "tau_exact_s", "damping_ratio_exact", "damping_ratio_closed_form")):
+                print(f"  {k}: {lo:.6g} .. {hi:.6g}")
+    units = {a.key: si_unit(a.kind) for a in axes}
+    for b in bf.found[:50]:
+        at = ", ".join(f"{k}={v:.6g}" for k, v in b["at"].items())
+        print(f"  boundary: {b['result']} changes sign ({b['direction']}) at {b['key']} = "
+              f"{b['crossing']:.6g} {units[b['key']]}{' where ' + at if at else ''}")
+    if len(bf.found) > 50:
+        print(f"  ... {len(bf.found) - 50} more boundaries (see --json)")
+    if args.csv:
+        print(f"  wrote {args.csv}")
+    if args.plot:
+        print(f"  wrote {args.plot}")
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    from . import montecarlo as mc
+    from .batch import parameter_kind
+    from .config import load
+    from .units import si_unit
+    from .progress import Progress
+
+    d = load(args.config)
+    disps = [mc.parse_disperse(d, x) for x in args.disperse]
+    client = _client(args)
+    try:
+        with Progress(args.samples, "montecarlo") as prog:
+            r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
+                       workers=args.workers, client=client, progress=prog)
+    finally:
+        if client is not None:
+            from .distributed import close
+            close(client)
+    if args.json:
+        print(dumps(r.to_dict()))
+        return 0
+    out = r.to_dict()
+    print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, "
+          f"{'exact roots' if out['exact'] else 'closed form'}")
+    for disp in out["dispersions"]:
+        unit = si_unit(parameter_kind(d, disp["key"]))
+        print("  " + ", ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{v}" for k, v in disp.items())
+              + f" [{unit}]")
+    for k, p in out["p_unstable"].items():
+        print(f"  P(unstable) {k}: {p:.4%}")
+    for k, q in out["percentiles"].items():
+        print(f"  {k}: " + ", ".join(f"p{p} {v:.5g}" if v is not None else f"p{p} -" for p, v in q.items()))
+    for k, worst in out["worst"].items():
+        w = worst[0]
+        print(f"  worst {k}: " + ", ".join(f"{a} {b:.6g}" for a, b in w.items() if a != "index")
+              + f" (sample {w['index']})")
+    if out["rejected"]:
+        print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
+    return 0
 
 
 def cmd_analyze(args) -> int:
@@ -108,7 +298,44 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="also write table.md and table.json into DIR")
     r.add_argument("--json", action="store_true", help="print the table as JSON")
     r.set_defaults(func=cmd_reproduce)
+
+    s = sub.add_parser("sweep", help="grid over any config parameters (closed form, --exact roots)",
+                       description="Sweep a full grid over dotted config keys; the first key varies fastest. "
+                                   "Reports stability boundaries along the first key.")
+    s.add_argument("config", metavar="CONFIG")
+    s.add_argument("--vary", action="append", required=True, metavar="KEY=START:STOP:N",
+                   help="dotted key and range with units, e.g. vehicle.spin_rate=20rpm:120rpm:101 "
+                        "(append :log for log spacing); repeat for a grid")
+    s.add_argument("--exact", action="store_true", help="also solve the exact closed-loop roots")
+    s.add_argument("--csv", metavar="F", help="write every point to F (streamed)")
+    s.add_argument("--json", action="store_true", help="print {keys, points, boundaries}")
+    s.add_argument("--plot", metavar="F", help="draw the result against the first key (PNG/SVG/PDF)")
+    s.add_argument("--y", metavar="COLUMN", help="result column to plot (default: nutation tau or mode damping)")
+    _parallel_args(s)
+    s.set_defaults(func=cmd_sweep)
+
+    m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
+                       description="Monte Carlo over dispersed config keys, reproducible with --seed.")
+    m.add_argument("config", metavar="CONFIG")
+    m.add_argument("--samples", type=_positive_int("--samples"), required=True, metavar="N")
+    m.add_argument("--disperse", action="append", required=True, metavar="KEY=DIST",
+                   help="KEY=normal(MEAN,SD) or KEY=uniform(LO,HI), with units; repeat for more keys")
+    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    m.add_argument("--closed-form", action="store_true", help="closed forms only (no exact roots)")
+    m.add_argument("--json", action="store_true", help="print the JSON summary")
+    _parallel_args(m)
+    m.set_defaults(func=cmd_montecarlo)
     return p
+
+
+def _parallel_args(p) -> None:
+    from .sweep import CHUNK
+
+    p.add_argument("--chunk", type=_positive_int("--chunk"), default=CHUNK, metavar="N",
+                   help=f"points per chunk (default {CHUNK})")
+    p.add_argument("--workers", type=_positive_int("--workers"), default=None, metavar="N",
+                   help="threads (default: all cores)")
+    p.add_argument("--dask", metavar="ADDRESS", help="run on a Dask cluster (scheduler address, or 'local')")
 
 
 def main(argv=None) -> int:

@@ -77,3 +77,8 @@ def format_quantity(x: float, unit: str, to: str | None = None, digits: int = 4)
     if to is not None:
         q = q.to(to)
     return f"{q.magnitude:.{digits}g} {q.units:~P}"
+
+
+def si_unit(kind: str) -> str:
+    """The unit of the SI value the core uses for ``kind`` (Hz for ``frequency``)."""
+    return "Hz" if kind == "frequency" else KINDS[kind][0].replace(" ", "")

@@ -1,0 +1,57 @@
+"""Ordered, bounded parallel map over chunks: a thread pool here, or a Dask cluster.
+
+numpy releases the GIL in its array kernels, so threads use every core for
+the vectorised chunk evaluations without pickling anything. At most two
+chunks per worker are in flight, so memory stays bounded however many chunks
+there are; results come back in submission order.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+from collections import deque
+
+
+def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None):
+    """Yield ``fn(*args)`` for every ``args`` in ``arglist``, in order.
+
+    ``client``: a ``dask.distributed.Client`` to run on instead of threads.
+    ``progress.update(size(args))`` is called as each result is yielded.
+    """
+    arglist = list(arglist)
+    if client is not None:
+        submit = lambda args: client.submit(fn, *args, pure=False)  # noqa: E731
+        window = 2 * max(len(client.scheduler_info().get("workers", {})), 1)
+        pool = None
+    else:
+        workers = workers or os.cpu_count() or 1
+        if workers == 1 or len(arglist) == 1:
+            for args in arglist:
+                out = fn(*args)
+                if progress:
+                    progress.update(size(args) if size else 1)
+                yield out
+            return
+        pool = cf.ThreadPoolExecutor(workers)
+        submit = lambda args: pool.submit(fn, *args)  # noqa: E731
+        window = 2 * workers
+    try:
+        pending = deque()
+        it = iter(arglist)
+        for args in it:
+            pending.append((args, submit(args)))
+            if len(pending) >= window:
+                break
+        while pending:
+            args, fut = pending.popleft()
+            out = fut.result()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append((nxt, submit(nxt)))
+            if progress:
+                progress.update(size(args) if size else 1)
+            yield out
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)

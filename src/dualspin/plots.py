@@ -1,0 +1,100 @@
+"""All matplotlib: functions take result objects and return figures; no computation inside."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .vehicle import SLUG_FT2  # noqa: E402
+
+# display conversions: kind -> (factor from SI, unit label)
+_DISPLAY = {
+    "angular_rate": (60 / (2 * math.pi), "rpm"),
+    "frequency": (1.0, "Hz"),
+    "inertia": (1 / SLUG_FT2, "slug ft$^2$"),
+    "time": (1.0, "s"),
+    "gain": (math.pi / 180 / 1.3558179483314004, "ft lbf/deg"),
+    "dimensionless": (1.0, ""),
+}
+
+
+def _axis_label(ax_obj) -> tuple[float, str]:
+    f, u = _DISPLAY.get(ax_obj.kind, (1.0, "SI"))
+    if ax_obj.kind == "angular_rate" and not ax_obj.key.endswith("spin_rate"):
+        f, u = 1.0, "rad/s"
+    return f, f"{ax_obj.key} [{u}]" if u else ax_obj.key
+
+
+def _y_label(col: str) -> tuple[float, str]:
+    if "damping_ratio" in col:
+        return 100.0, f"{col} [%]"
+    if col.endswith("_s"):
+        return 1.0, f"{col} [s]"
+    if col.endswith("_deg"):
+        return 1.0, f"{col} [deg]"
+    return 1.0, col
+
+
+def default_y(result) -> str:
+    """The result a sweep plot shows by default: nutation tau, else the first mode's damping."""
+    which = "exact" if result.exact else "closed_form"
+    if f"nutation.tau_{which}_s" in result.columns:
+        return f"nutation.tau_{which}_s"
+    return f"flex_modes.0.damping_ratio_{which}"
+
+
+def _twin(y: str) -> str:
+    """The damping-ratio column whose zero crossing is a boundary of ``y``."""
+    if ".tau_" in y and y.endswith("_s"):
+        return y.replace(".tau_", ".damping_ratio_")[:-2]
+    return y
+
+
+def sweep_figure(result, y: str | None = None, title: str | None = None):
+    """y against the first key, one curve per value of the second key (further keys at their
+    first value); stability boundaries of the first curve marked."""
+    y = y or default_y(result)
+    if y not in result.columns:
+        raise KeyError(y)
+    ax0 = result.axes[0]
+    fx, xlabel = _axis_label(ax0)
+    fy, ylabel = _y_label(y)
+    data = np.asarray(result.columns[y], float).reshape(-1, ax0.n)   # one row per other-key combination
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), layout="constrained")
+    if len(result.axes) > 1:
+        ax1 = result.axes[1]
+        f1, _ = _axis_label(ax1)
+        unit = _DISPLAY.get(ax1.kind, (1, ""))[1]
+        for j, row in enumerate(data[: ax1.n]):
+            ax.plot(ax0.values * fx, row * fy, label=f"{ax1.key.split('.')[-1]} = {ax1.values[j] * f1:.4g} {unit}")
+        ax.legend(fontsize=8, ncol=2 if ax1.n > 6 else 1)
+    else:
+        ax.plot(ax0.values * fx, data[0] * fy, color="C0", label=y)
+    first = {a.key: float(a.values[0]) for a in result.axes[1:]}
+    for b in result.boundaries:
+        if b["result"] == _twin(y) and b["at"] == first:
+            ax.axvline(b["crossing"] * fx, color="k", ls="--", lw=0.8)
+            ax.annotate(f" boundary {b['crossing'] * fx:.4g}", (b["crossing"] * fx, 0.02),
+                        xycoords=("data", "axes fraction"), fontsize=8)
+    if "damping_ratio" in y:
+        ax.axhline(0.0, color="0.5", lw=0.6)
+    fin = data[np.isfinite(data)]
+    if fin.size and fin.min() > 0 and fin.max() > 100 * fin.min():
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
+def save(fig, path) -> None:
+    """Save a figure (format from the extension) and close it."""
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

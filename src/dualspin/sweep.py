@@ -1,0 +1,267 @@
+"""Sweeps over any configuration parameter: full grids, chunked, vectorised, in parallel.
+
+``dualspin sweep CONFIG --vary KEY=START:STOP:N [...]`` evaluates every grid
+point with the closed forms (always) and the exact roots (``--exact``), in
+chunks of :data:`CHUNK` points so memory stays bounded whatever the grid
+size, on a thread pool (numpy releases the GIL) or a Dask cluster
+(:mod:`dualspin.distributed`). The **first** varied key varies fastest, so a
+chunk holds whole runs along it and stability boundaries (sign changes of a
+damping ratio along the first key) are found while streaming.
+
+Result columns carry the names of ``analyze --json`` flattened with dots
+(``nutation.tau_exact_s``, ``flex_modes.0.damping_ratio_exact``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import interaction as ix
+from .batch import closed_forms, exact_roots, make_batch, parameter_kind
+from .config import Design
+from .errors import ConfigError
+from .parallel import ordered_map
+from .units import parse_quantity
+
+CHUNK = 1 << 16
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One varied key: its SI grid values (Hz for ``frequency`` keys)."""
+
+    key: str
+    kind: str
+    values: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.values.size
+
+
+_VARY = re.compile(r"^\s*([^=\s]+)\s*=\s*([^:]+):([^:]+):([^:]+?)(?::(lin|log))?\s*$")
+
+
+def parse_vary(design: Design, text: str) -> Axis:
+    """Parse ``KEY=START:STOP:N[:log]`` (START/STOP with units) into an :class:`Axis`."""
+    m = _VARY.match(text)
+    if not m:
+        raise ConfigError(f"--vary {text!r}: expected KEY=START:STOP:N (e.g. vehicle.spin_rate=20rpm:120rpm:101)",
+                          "--vary")
+    key, a, b, n, spacing = m.groups()
+    kind = parameter_kind(design, key)
+    lo, hi = parse_quantity(a.strip(), key, kind), parse_quantity(b.strip(), key, kind)
+    try:
+        n = int(n)
+    except ValueError:
+        raise ConfigError(f"--vary {text!r}: N must be an integer, got {n!r}", key) from None
+    if n < 2:
+        raise ConfigError(f"--vary {text!r}: N must be at least 2, got {n}", key)
+    if spacing == "log":
+        if lo <= 0 or hi <= 0:
+            raise ConfigError(f"--vary {text!r}: log spacing needs positive START and STOP", key)
+        vals = np.geomspace(lo, hi, n)
+    else:
+        vals = np.linspace(lo, hi, n)
+    return Axis(key, kind, vals)
+
+
+def _mode_columns(prefix, m, root, root_p, exact, nutation) -> dict:
+    A, phi = np.abs(m.H), np.mod(np.angle(m.H), 2 * np.pi)
+    A_bar = ix.gain_bar(A, m.coupling)
+    rootf = np.abs(ix.open_loop_root(m.coupling, m.omega))
+    c = {}
+    if nutation:
+        c.update({"r": m.coupling, "frequency_rad_s": m.omega})
+        tp, tc = m.tau_published, m.tau_corrected
+        c_net = ix.tau_net(tc, m.tau_extra)
+    else:
+        c.update({"frequency_hz": m.omega / (2 * np.pi), "rho": m.coupling})
+        c.update({"tau_dcs_published_s": m.tau_published, "tau_dcs_closed_form_s": m.tau_corrected,
+                  "tau_structural_s": m.tau_extra})
+        tp, tc = ix.tau_net(m.tau_published, m.tau_extra), ix.tau_net(m.tau_corrected, m.tau_extra)
+        c_net = tc
+    c.update({"root_frequency_rad_s": rootf, "gain": A, "gain_bar": A_bar, "phase_deg": np.degrees(phi),
+              "M": ix.m_function(A_bar, phi), "phase_stabilizes": ix.phase_stabilizes(phi),
+              "tau_published_s": tp, "tau_closed_form_s": tc,
+              "damping_ratio_published": ix.damping_ratio(tp, m.omega),
+              "damping_ratio_closed_form": ix.damping_ratio(tc, rootf)})
+    if nutation:
+        c["tau_net_s"] = c_net
+    stable = c_net > 0
+    if exact:
+        s = root.root
+        with np.errstate(divide="ignore"):
+            c["tau_exact_s"] = np.where(np.abs(s.real) <= 1e-13 * np.abs(s), np.inf, -1.0 / s.real)
+        c["damping_ratio_exact"] = -s.real / np.abs(s)
+        c["root_re"], c["root_im"], c["root_method"] = s.real, s.imag, root.method
+        final = root_p.root if root_p is not None else s
+        if nutation and root_p is not None:
+            with np.errstate(divide="ignore"):
+                c["tau_net_exact_s"] = -1.0 / final.real
+        stable = final.real < -1e-12 * np.abs(final)
+    c["stable"] = stable
+    return {f"{prefix}.{k}": np.asarray(v) for k, v in c.items()}
+
+
+def evaluate(design: Design, values: dict, exact: bool = False, n: int | None = None,
+             collect_invalid: bool = False) -> dict[str, np.ndarray]:
+    """Result columns for the design points ``values`` (key -> SI array); ``exact`` adds the roots."""
+    b = make_batch(design, values, n, collect_invalid=collect_invalid)
+    modes = closed_forms(b)
+    roots = exact_roots(b, modes) if exact else [None] * len(modes)
+    roots_p = [None] * len(modes)
+    if exact and b.has_passive and b.plant.nutation:
+        roots_p[0] = exact_roots(b, modes[:1], passive=True)[0]
+    out = {}
+    for m, r, rp in zip(modes, roots, roots_p):
+        out.update(_mode_columns(m.name, m, r, rp, exact, m.name == "nutation"))
+    if collect_invalid:
+        out["valid"] = b.valid
+    return out
+
+
+def stability_columns(columns) -> list[str]:
+    """The damping-ratio columns whose sign changes are stability boundaries."""
+    return [k for k in columns if k.endswith(("damping_ratio_exact", "damping_ratio_closed_form",
+                                              "damping_ratio_published"))]
+
+
+@dataclass
+class BoundaryFinder:
+    """Streams chunks of a grid (first axis fastest) and interpolates zero crossings along axis 0."""
+
+    axes: list[Axis]
+    found: list = field(default_factory=list)
+    _prev: tuple | None = None     # (flat index, {column: value}) of the last row seen
+
+    def feed(self, i0: int, columns: dict) -> None:
+        cols = stability_columns(columns)
+        n0 = self.axes[0].n
+        x = self.axes[0].values
+        m = len(next(iter(columns.values())))
+        idx = np.arange(i0, i0 + m)
+        for c in cols:
+            y = np.asarray(columns[c], float)
+            if self._prev is not None and self._prev[0] == i0 - 1:
+                y_all, idx_all = np.concatenate([[self._prev[1][c]], y]), np.concatenate([[i0 - 1], idx])
+            else:
+                y_all, idx_all = y, idx
+            a, b = y_all[:-1], y_all[1:]
+            ia = idx_all[:-1]
+            same_run = (ia % n0) != n0 - 1
+            cross = same_run & np.isfinite(a) & np.isfinite(b) & (np.sign(a) * np.sign(b) < 0)
+            for k in np.nonzero(cross)[0]:
+                j = ia[k] % n0
+                x0, x1 = x[j], x[j + 1]
+                xc = x0 + (x1 - x0) * a[k] / (a[k] - b[k])
+                at = {}
+                rest = ia[k] // n0
+                for ax in self.axes[1:]:
+                    at[ax.key] = float(ax.values[rest % ax.n])
+                    rest //= ax.n
+                self.found.append({"key": self.axes[0].key, "result": c, "crossing": float(xc),
+                                   "direction": "stabilizing" if b[k] > a[k] else "destabilizing",
+                                   "at": at})
+        self._prev = (i0 + m - 1, {c: float(np.asarray(columns[c], float)[-1]) for c in cols})
+
+
+def grid_values(axes: list[Axis], i0: int, i1: int) -> dict[str, np.ndarray]:
+    """SI values of the varied keys at flat grid indices i0..i1 (first axis fastest)."""
+    shape = tuple(a.n for a in axes)
+    sub = np.unravel_index(np.arange(i0, i1), shape, order="F")
+    return {a.key: a.values[s] for a, s in zip(axes, sub)}
+
+
+def _chunk_task(design, axes, i0, i1, exact):
+    values = grid_values(axes, i0, i1)
+    return i0, values, evaluate(design, values, exact)
+
+
+def check_corners(design: Design, axes: list[Axis]) -> None:
+    """Fail fast on a non-physical grid: every validity condition is monotone or convex in each
+    key, so the grid's corners are its extreme points."""
+    corners = np.array(np.meshgrid(*[[0, a.n - 1] for a in axes], indexing="ij")).reshape(len(axes), -1)
+    make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
+
+
+def run(design: Design, axes: list[Axis], exact: bool = False, chunk: int = CHUNK,
+        workers: int | None = None, client=None, progress=None):
+    """Yield ``(i0, values, columns)`` per chunk, in grid order.
+
+    Work runs on a thread pool of ``workers`` (default: the machine's cores) or
+    on a Dask ``client``; at most two chunks per worker are in flight, so
+    memory stays bounded.
+    """
+    if len({a.key for a in axes}) != len(axes):
+        raise ConfigError("the same key is varied twice", "--vary")
+    check_corners(design, axes)
+    total = int(np.prod([a.n for a in axes]))
+    tasks = [(design, axes, i, min(i + chunk, total), exact) for i in range(0, total, chunk)]
+    yield from ordered_map(_chunk_task, tasks, workers, client, progress, size=lambda t: t[3] - t[2])
+
+
+@dataclass
+class Summary:
+    """Streaming min/max/unstable counts of the result columns."""
+
+    n: int = 0
+    lo: dict = field(default_factory=dict)
+    hi: dict = field(default_factory=dict)
+    unstable: dict = field(default_factory=dict)
+
+    def feed(self, columns: dict) -> None:
+        m = len(next(iter(columns.values())))
+        self.n += m
+        for k, v in columns.items():
+            v = np.asarray(v)
+            if k.endswith(".stable"):
+                self.unstable[k[: -len(".stable")]] = self.unstable.get(k[: -len(".stable")], 0) + int((~v.astype(bool)).sum())
+            elif v.dtype.kind == "f":
+                fin = v[np.isfinite(v)]
+                if fin.size:
+                    self.lo[k] = min(self.lo.get(k, math.inf), float(fin.min()))
+                    self.hi[k] = max(self.hi.get(k, -math.inf), float(fin.max()))
+
+    def to_dict(self) -> dict:
+        return {"points": self.n, "unstable_points": self.unstable,
+                "ranges": {k: [self.lo[k], self.hi[k]] for k in self.lo}}
+
+
+@dataclass
+class SweepResult:
+    """A sweep held in memory: grid axes, every result column, the boundaries found."""
+
+    axes: list[Axis]
+    columns: dict
+    boundaries: list
+    exact: bool
+
+    @property
+    def keys(self) -> list[str]:
+        return [a.key for a in self.axes]
+
+    def to_dict(self) -> dict:
+        """``{"keys": [...], "points": [...], "boundaries": [...]}`` of ``design.md``."""
+        names = list(self.columns)
+        cols = [np.asarray(self.columns[k]) for k in names]
+        conv = [(lambda x: bool(x)) if c.dtype == bool else (lambda x: int(x)) if c.dtype.kind in "iu"
+                else float for c in cols]
+        points = [{k: f(v) for k, f, v in zip(names, conv, row)} for row in zip(*[c.tolist() for c in cols])]
+        return {"keys": self.keys, "grid_order": "first key varies fastest", "exact": self.exact,
+                "points": points, "boundaries": self.boundaries}
+
+
+def sweep(design: Design, axes: list[Axis], exact: bool = False, **kw) -> SweepResult:
+    """Run a sweep and keep every point in memory (see :func:`run` for streaming)."""
+    bf = BoundaryFinder(axes)
+    parts = []
+    for i0, values, cols in run(design, axes, exact, **kw):
+        bf.feed(i0, cols)
+        parts.append({**values, **cols})
+    columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return SweepResult(axes, columns, bf.found, exact)
