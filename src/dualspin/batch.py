@@ -197,10 +197,12 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
                "r + sum(delta_f^2/Izz_payload) >= 1 (mass matrix not positive definite)")
     h = Izr * spin if nut else np.zeros(shape)
     plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f)
-    num, den, delay = _controller(design, g, shape, _check)
+    raw = lambda k, default=0.0: np.asarray(p.get(k, default), float)  # noqa: E731
+    num, den, delay = _controller(design, raw, shape, _check)
     flat = lambda a: np.asarray(a).reshape(np.shape(a)[:np.ndim(a) - len(shape)] + (N,))  # noqa: E731
-    b = Batch(N, PlantParams(nut, *[flat(x) for x in plant[1:]]), [flat(np.broadcast_to(c, shape)) for c in num],
-              [flat(np.broadcast_to(c, shape)) for c in den], flat(delay), has_passive,
+    keep = lambda c: np.asarray(c) if np.ndim(c) == 0 else flat(np.broadcast_to(c, shape))  # noqa: E731
+    b = Batch(N, PlantParams(nut, *[flat(x) for x in plant[1:]]), [keep(c) for c in num],
+              [keep(c) for c in den], keep(delay), has_passive,
               {k: flat(np.broadcast_to(val, shape)) for k, val in values.items()})
     b.valid = flat(_check.valid)
     b.invalid = _check.failed
@@ -208,12 +210,14 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
 
 
 def _controller(design: Design, g, shape, _check):
+    """Controller coefficients; constant parameters stay scalars so a sweep over the vehicle
+    does not multiply full arrays of identical coefficients."""
     c = design.controller
     if c.gain is None:  # a python-control system: fixed polynomials
-        return list(c.num), list(c.den), np.full(shape, c.delay)
+        return list(c.num), list(c.den), np.asarray(c.delay)
     gain = g("controller.gain")
     _check((gain != 0) & np.isfinite(gain), "controller.gain", gain, "must be non-zero")
-    num, den, delay = [gain], [1.0], np.zeros(shape)
+    num, den, delay = [gain], [1.0], np.asarray(0.0)
     for i, st in enumerate(c.stages):
         key = f"controller.stages.{i}"
         prm = {}
@@ -229,7 +233,7 @@ def _controller(design: Design, g, shape, _check):
             continue
         n_, d_ = stage_coefficients(st.type, prm)
         num, den = poly_mul(num, n_), poly_mul(den, d_)
-    lead = np.broadcast_to(den[0], shape)
+    lead = np.asarray(den[0], float)
     _check(lead != 0, "controller.stages", lead, "leading denominator coefficient is zero")
     lead = np.where(lead == 0, 1.0, lead)
     return [x / lead for x in num], [x / lead for x in den], delay
@@ -295,9 +299,15 @@ def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False) -> Dual
 
 def composite_loop(b: Batch, s, exclude: int):
     """H_k(s) for every point: the loop without dipole ``exclude`` (Eq. 24 product), as in analysis."""
-    W, S = _plant_terms(b, np.asarray(s, complex), 1.0, "eq24", False, exclude)
-    G = horner(b.num, s) / horner(b.den, s) * np.exp(-s * b.delay)
-    return G * W / (b.plant.Izz * s * s * S)
+    s = np.asarray(s, complex)
+    G = horner(b.num, s) / horner(b.den, s)
+    if np.any(b.delay):
+        G = G * np.exp(-s * b.delay)
+    H = G / (b.plant.Izz * s * s)
+    if len(b.plant.delta2) + b.plant.nutation > 1:   # other dipoles in the composite loop
+        W, S = _plant_terms(b, s, 1.0, "eq24", False, exclude)
+        H = H * W / S
+    return H
 
 
 # --- closed forms ------------------------------------------------------------------------------
@@ -310,8 +320,10 @@ class ModeArrays:
     coupling: np.ndarray
     omega: np.ndarray
     H: np.ndarray
+    s_o: np.ndarray              # open-loop root j omega / sqrt(1 - coupling), Eq. 12
     uncoupled: np.ndarray        # root at zero coupling (continuation start)
     seed: np.ndarray             # corrected first-order closed-loop root (+ passive/structural shift)
+    M: np.ndarray                # M(A-bar, phi), Eq. 17
     tau_published: np.ndarray
     tau_corrected: np.ndarray
     tau_extra: np.ndarray        # structural (flex) or passive (nutation) time constant, inf if none
@@ -333,15 +345,15 @@ def closed_forms(b: Batch) -> list[ModeArrays]:
         cpl, w = np.broadcast_to(cpl, (b.n,)), np.broadcast_to(w, (b.n,))
         so = ix.open_loop_root(cpl, w)
         H = composite_loop(b, so, k)
-        A, phi = np.abs(H), np.angle(H)
+        M = ix.m_from_loop(H, cpl)
         with np.errstate(divide="ignore", invalid="ignore"):
             ds = ix.root_shift(cpl, w, H)
         unc = -zeta * w + 1j * w * np.sqrt(1 - zeta**2)
         seed = so + np.nan_to_num(ds)
         if name != "nutation":  # structural damping shifts the open-loop root by -zeta w/(1 - rho)
             seed = seed - zeta * w / (1 - cpl)
-        modes.append(ModeArrays(name, cpl, w, H, unc, seed,
-                                ix.tau_published(cpl, w, A, phi), ix.tau_corrected(cpl, w, A, phi), extra))
+        modes.append(ModeArrays(name, cpl, w, H, so, unc, seed, M, ix.tau_published_from_m(cpl, w, M),
+                                ix.tau_corrected_from_m(cpl, w, M), extra))
     return modes
 
 
@@ -456,8 +468,13 @@ class RootArrays:
 
 
 def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
-                model="coupled", close=1e-3) -> list[RootArrays]:
-    """Exact closed-loop root of every mode at every point (see the module docstring)."""
+                model="coupled", close=1e-3, force_fallback=False) -> list[RootArrays]:
+    """Exact closed-loop root of every mode at every point (see the module docstring).
+
+    ``close``: two modes' roots nearer than this (relative) send both to the
+    fallback; ``force_fallback`` sends every point there (for checking one path
+    against the other).
+    """
     modes = modes if modes is not None else closed_forms(b)
     seeds = [m.seed + (np.where(np.isfinite(m.tau_extra), -1.0 / m.tau_extra, 0.0)
                        if (passive and m.name == "nutation") else 0.0) for m in modes]
@@ -467,29 +484,42 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
         with np.errstate(invalid="ignore"):
             jumped = np.abs(s - seed) > 0.5 * np.abs(seed - m.uncoupled) + 1e-9 * np.abs(seed)
         out.append(s)
-        flags.append(~conv | jumped | (s.imag <= 0))
-    for i in range(len(out)):                     # two modes on the same root: both are suspect
+        flags.append(~conv | jumped | (s.imag <= 0) | force_fallback)
+    for i in range(len(out)):                     # two modes on nearly one root: both are suspect
         for j in range(i):
             same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
             flags[i] |= same
             flags[j] |= same
     roots = []
-    for m, s, bad in zip(modes, out, flags):
+    for m, seed, s, bad in zip(modes, seeds, out, flags):
         method = np.zeros(b.n, np.int8)
         idx = np.nonzero(bad)[0]
         if idx.size:
-            sub = b.take(idx)
-            start = m.uncoupled[idx] - (sub.plant.sigma if (passive and m.name == "nutation") else 0.0)
-            sc, ok = continuation(sub, start, model, passive)
-            lam = np.linalg.eigvals(closed_loop_matrices(sub, passive)) if model == "coupled" else None
-            if lam is not None:
-                target = np.where(ok, sc, m.seed[idx])
-                k = np.argmin(np.abs(lam - target[:, None]), axis=1)
-                picked = lam[np.arange(idx.size), k]
-                sc = np.where(ok, np.where(np.abs(picked - sc) < 1e-6 * np.abs(sc), picked, sc),
-                              picked.real + 1j * np.abs(picked.imag))
             s = s.copy()
-            s[idx] = sc
-            method[idx] = np.where(ok, CONTINUATION, NEAREST)
+            s[idx], method[idx] = _fallback(b.take(idx), m.uncoupled[idx], seed[idx], model, passive,
+                                            m.name == "nutation")
         roots.append(RootArrays(m.name, s, method))
     return roots
+
+
+def _fallback(sub: Batch, uncoupled, seed, model, passive, nutation):
+    """Continuation (vectorised fixed steps, then adaptive per point where that failed),
+    confirmed on the batched eigenvalues of the closed-loop matrices."""
+    from .roots import continue_root
+
+    start = uncoupled - (sub.plant.sigma if (passive and nutation) else 0.0)
+    sc, ok = continuation(sub, start, model, passive)
+    for i in np.nonzero(~ok)[0]:
+        one = sub.take(np.array([i]))
+        F = lambda z, eps, one=one: characteristic(one, np.array([z]), eps, model, passive).v[0]  # noqa: E731
+        sc[i], ok[i], _ = continue_root(F, complex(start[i]))
+    method = np.where(ok, CONTINUATION, NEAREST).astype(np.int8)
+    if model == "coupled":
+        lam = np.linalg.eigvals(closed_loop_matrices(sub, passive))
+        target = np.where(ok, sc, seed)
+        k = np.argmin(np.abs(lam - target[:, None]), axis=1)
+        picked = lam[np.arange(sub.n), k]
+        confirmed = ok & (np.abs(picked - sc) < 1e-6 * np.abs(sc))
+        sc = np.where(confirmed, sc, picked.real + 1j * np.abs(picked.imag))
+        method = np.where(confirmed, CONTINUATION, NEAREST).astype(np.int8)
+    return sc, method

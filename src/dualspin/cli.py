@@ -111,6 +111,16 @@ class _CsvSink:
         Path(self.tmp).unlink(missing_ok=True)
 
 
+def _check_plot_format(path) -> None:
+    """``--plot F``: F must end in an image format matplotlib writes (.png, .svg, .pdf, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = Path(path).suffix[1:].lower()
+    if fmt not in FigureCanvasBase.get_supported_filetypes():
+        raise DualSpinError(f"{path}: unknown image format {fmt!r}; end the file name in .png, .svg or .pdf",
+                            "--plot")
+
+
 def cmd_sweep(args) -> int:
     import time
 
@@ -128,10 +138,17 @@ def cmd_sweep(args) -> int:
                             f"(limit {MAX_IN_MEMORY}); stream them with --csv F", "--vary")
     if args.y and not args.plot:
         raise DualSpinError("--y only applies with --plot", "--y")
+    if args.plot:  # fail fast, before the sweep runs and before any file is written
+        _check_plot_format(args.plot)
+        if args.y:
+            names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
+            if args.y not in names:
+                raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(names)}", "--y")
     client = _client(args)
     sink = _CsvSink(args.csv) if args.csv else None
     bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
     t0 = time.perf_counter()
+    result, part = None, None
     try:
         with Progress(total, "sweep") as prog:
             for i0, values, cols in sw.run(d, axes, args.exact, chunk=args.chunk, workers=args.workers,
@@ -142,33 +159,31 @@ def cmd_sweep(args) -> int:
                     sink.write(values, cols)
                 if keep:
                     parts.append({**values, **cols})
+        elapsed = time.perf_counter() - t0
+        if keep:
+            columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            result = sw.SweepResult(axes, columns, bf.found, args.exact)
+        if args.plot:  # drawn before the CSV is committed: a failure leaves neither file
+            from . import plots
+            fig = plots.sweep_figure(result, args.y, title=d.name)
+            target = Path(args.plot)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            part = target.with_name(f".{target.name}.part{target.suffix}")
+            plots.save(fig, part)
         if sink:
             sink.commit()
+        if part is not None:
+            os.replace(part, target)
     except BaseException:
         if sink:
             sink.abort()
+        if part is not None:
+            part.unlink(missing_ok=True)
         raise
     finally:
         if client is not None:
             from .distributed import close
             close(client)
-    elapsed = time.perf_counter() - t0
-    result = None
-    if keep:
-        columns = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        result = sw.SweepResult(axes, columns, bf.found, args.exact)
-    if args.plot:
-        from . import plots
-        try:
-            fig = plots.sweep_figure(result, args.y, title=d.name)
-        except KeyError:
-            raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(result.columns)}",
-                                "--y") from None
-        tmp = Path(args.plot)
-        tmp.parent.mkdir(parents=True, exist_ok=True)
-        part = tmp.with_name(f".{tmp.name}.part{tmp.suffix}")
-        plots.save(fig, part)
-        os.replace(part, tmp)
     if args.json:
         print(dumps(result.to_dict()))
         return 0

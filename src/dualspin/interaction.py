@@ -35,6 +35,19 @@ def m_function(A_bar, phi):
         return (1.0 + A_bar**2 + 2.0 * A_bar * np.cos(phi)) / (A_bar * np.sin(phi))
 
 
+def m_from_loop(H, coupling):
+    """M of Eq. (17) straight from the complex loop value H(s_o) = A e^{j phi}:
+
+        M = |1 + H-bar|^2 / Im(H-bar),   H-bar = H / (1 - r)
+
+    the same as :func:`m_function` (1 + A^2 + 2 A cos phi = |1 + A e^{j phi}|^2)
+    without trigonometric functions.
+    """
+    Hb = np.asarray(H, complex) / (1.0 - np.asarray(coupling, float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return ((1.0 + Hb.real) ** 2 + Hb.imag**2) / Hb.imag
+
+
 def tau_published(coupling, omega, A, phi):
     """The paper's time constant as printed, Eqs. (15)/(16):
 
@@ -43,9 +56,7 @@ def tau_published(coupling, omega, A, phi):
     (Eq. 25 for a flexible mode with rho, omega_f, K, alpha). Low by a factor
     (1 - r) against the consistent first-order result, see :func:`tau_corrected`.
     """
-    r = np.asarray(coupling, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return -2.0 * (1.0 - r) ** 1.5 * m_function(gain_bar(A, r), phi) / (r * np.asarray(omega, float))
+    return tau_published_from_m(coupling, omega, m_function(gain_bar(A, coupling), phi))
 
 
 def tau_corrected(coupling, omega, A, phi):
@@ -55,9 +66,21 @@ def tau_corrected(coupling, omega, A, phi):
 
     i.e. -1/Re(delta s) with delta s from :func:`root_shift`.
     """
+    return tau_corrected_from_m(coupling, omega, m_function(gain_bar(A, coupling), phi))
+
+
+def tau_published_from_m(coupling, omega, M):
+    """Eq. (16) given M: -2 (1 - r)^{3/2} M / (r omega)."""
     r = np.asarray(coupling, float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return -2.0 * np.sqrt(1.0 - r) * m_function(gain_bar(A, r), phi) / (r * np.asarray(omega, float))
+        return -2.0 * (1.0 - r) ** 1.5 * np.asarray(M, float) / (r * np.asarray(omega, float))
+
+
+def tau_corrected_from_m(coupling, omega, M):
+    """The corrected form given M: -2 (1 - r)^{1/2} M / (r omega)."""
+    r = np.asarray(coupling, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -2.0 * np.sqrt(1.0 - r) * np.asarray(M, float) / (r * np.asarray(omega, float))
 
 
 def root_shift(coupling, omega, H):

@@ -71,9 +71,9 @@ def parse_vary(design: Design, text: str) -> Axis:
 
 
 def _mode_columns(prefix, m, root, root_p, exact, nutation) -> dict:
-    A, phi = np.abs(m.H), np.mod(np.angle(m.H), 2 * np.pi)
+    A = np.abs(m.H)
     A_bar = ix.gain_bar(A, m.coupling)
-    rootf = np.abs(ix.open_loop_root(m.coupling, m.omega))
+    rootf = m.s_o.imag
     c = {}
     if nutation:
         c.update({"r": m.coupling, "frequency_rad_s": m.omega})
@@ -85,8 +85,9 @@ def _mode_columns(prefix, m, root, root_p, exact, nutation) -> dict:
                   "tau_structural_s": m.tau_extra})
         tp, tc = ix.tau_net(m.tau_published, m.tau_extra), ix.tau_net(m.tau_corrected, m.tau_extra)
         c_net = tc
-    c.update({"root_frequency_rad_s": rootf, "gain": A, "gain_bar": A_bar, "phase_deg": np.degrees(phi),
-              "M": ix.m_function(A_bar, phi), "phase_stabilizes": ix.phase_stabilizes(phi),
+    c.update({"root_frequency_rad_s": rootf, "gain": A, "gain_bar": A_bar,
+              "phase_deg": np.mod(np.degrees(np.angle(m.H)), 360.0),
+              "M": m.M, "phase_stabilizes": m.H.imag < 0,   # sin(phi) < 0, Eq. 17
               "tau_published_s": tp, "tau_closed_form_s": tc,
               "damping_ratio_published": ix.damping_ratio(tp, m.omega),
               "damping_ratio_closed_form": ix.damping_ratio(tc, rootf)})

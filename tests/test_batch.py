@@ -1,0 +1,137 @@
+"""The vectorised solver against the per-point solvers: eigenvalues, continuation, closed forms."""
+
+from __future__ import annotations
+
+import math
+import resource
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dualspin import analyze, closed_loop_eigenvalues, load_example, mode_roots
+from dualspin.batch import CONTINUATION, NEWTON, closed_forms, exact_roots, make_batch
+from dualspin.config import design_from_dict, set_path
+
+from .conftest import SLUG_FT2
+
+
+def _design_at(d, values: dict, i: int):
+    raw = d.raw
+    for k, v in values.items():
+        raw = set_path(raw, k, float(v[i]))
+    return design_from_dict(raw)
+
+
+def _nearest_eigenvalue(d, s):
+    lam = closed_loop_eigenvalues(d.vehicle, d.controller, passive=False)
+    return lam[np.argmin(np.abs(lam - s))]
+
+
+RNG = np.random.default_rng(12345)
+CASES = {
+    "paper_despin": {"vehicle.spin_rate": RNG.uniform(2, 12.5, 60),
+                     "vehicle.Ixz_payload": RNG.uniform(1, 60, 60) * SLUG_FT2,
+                     "controller.gain": RNG.uniform(5, 300, 60),
+                     "controller.stages.0.tau": RNG.uniform(0.3, 10, 60)},
+    "paper_pointing": {"flex_modes.0.frequency": RNG.uniform(4, 60, 60),
+                       "flex_modes.0.effective_inertia": RNG.uniform(0.5, 8, 60) * SLUG_FT2,
+                       "flex_modes.0.zeta": RNG.uniform(0, 0.02, 60)},
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_batch_roots_equal_per_point_eigenvalues(name):
+    d = load_example(name)
+    values = CASES[name]
+    b = make_batch(d, values)
+    roots = exact_roots(b)
+    for i in range(b.n):
+        di = _design_at(d, values, i)
+        for r in roots:
+            lam = _nearest_eigenvalue(di, r.root[i])
+            assert abs(r.root[i] - lam) <= 1e-9 * abs(lam), (name, i, r.name, r.method[i])
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_batch_closed_forms_equal_analyze(name):
+    d = load_example(name)
+    values = {k: v[:15] for k, v in CASES[name].items()}
+    b = make_batch(d, values)
+    modes = closed_forms(b)
+    for i in range(b.n):
+        a = analyze(*(lambda x: (x.vehicle, x.controller))(_design_at(d, values, i)))
+        ms = ([a.nutation] if a.nutation else []) + a.flex_modes
+        for m, arr in zip(ms, modes):
+            assert arr.tau_corrected[i] == pytest.approx(m.closed_form.tau_corrected, rel=1e-12)
+            assert arr.tau_published[i] == pytest.approx(m.closed_form.tau_published, rel=1e-12)
+            assert arr.M[i] == pytest.approx(m.closed_form.M, rel=1e-10)
+
+
+def test_fallback_path_agrees_with_newton_path():
+    """Forcing every point through the continuation + batched-eigenvalue fallback gives the same roots."""
+    d = load_example("paper_despin")
+    b = make_batch(d, CASES["paper_despin"])
+    fast = exact_roots(b)[0]
+    slow = exact_roots(b, force_fallback=True)[0]
+    assert np.all(fast.method == NEWTON)
+    assert np.all(slow.method == CONTINUATION)
+    np.testing.assert_allclose(slow.root, fast.root, rtol=1e-9)
+
+
+def test_close_modes_fall_back_and_match_continuation():
+    """Two nearly coincident flexible modes: flagged, solved by continuation, same as mode_roots."""
+    d = load_example("paper_pointing")
+    raw = d.raw | {"flex_modes": [{"frequency": "15.547 Hz", "effective_inertia": "2 slug*ft**2"},
+                                  {"frequency": "15.548 Hz", "effective_inertia": "1.5 slug*ft**2"}]}
+    d2 = design_from_dict(raw)
+    b = make_batch(d2, n=1)
+    roots = exact_roots(b, close=0.2)
+    ref = mode_roots(d2.vehicle, d2.controller, passive=False)
+    for r, m in zip(roots, ref):
+        assert r.method[0] == CONTINUATION
+        assert r.root[0] == pytest.approx(m.root, rel=1e-9)
+
+
+def test_batch_with_delay_matches_scalar_exact_root():
+    raw = set_path(load_example("paper_despin").raw, "controller.stages",
+                   load_example("paper_despin").raw["controller"]["stages"] + [{"type": "delay", "time": "0.2 s"}])
+    d = design_from_dict(raw)
+    b = make_batch(d, {"vehicle.spin_rate": np.array([5.0, 7.33, 10.0])})
+    r = exact_roots(b)[0]
+    for i, spin in enumerate([5.0, 7.33, 10.0]):
+        di = design_from_dict(set_path(raw, "vehicle.spin_rate", spin))
+        assert r.root[i] == pytest.approx(mode_roots(di.vehicle, di.controller, passive=False)[0].root, rel=1e-10)
+
+
+def test_batch_passive_root_matches_analyze():
+    raw = load_example("paper_despin").raw | {"passive": {"time_constant": "-400 s"}}
+    d = design_from_dict(raw)
+    b = make_batch(d, n=1)
+    r = exact_roots(b, passive=True)[0]
+    n = analyze(d.vehicle, d.controller).nutation
+    assert r.root[0] == pytest.approx(n.with_passive.root, rel=1e-10)
+
+
+def test_non_physical_points_are_reported_by_key():
+    from dualspin import ConfigError
+    d = load_example("paper_despin")
+    with pytest.raises(ConfigError) as e:
+        make_batch(d, {"vehicle.Ixz_payload": np.array([10.0, 1e4])})
+    assert e.value.key == "vehicle.Ixz_payload" and "1 of 2" in str(e.value)
+    b = make_batch(d, {"vehicle.Ixx": np.array([-1.0, 1000.0])}, collect_invalid=True)
+    assert b.valid.tolist() == [False, True] and b.invalid == {"vehicle.Ixx": 1}
+
+
+@pytest.mark.slow
+def test_1e8_point_closed_form_sweep_stays_within_2_GB():
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin",
+                        "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
+                        "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:10000"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "100000000 points" in p.stdout
+    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    assert peak_kb < 2 * 1024 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
+    assert math.isfinite(float(p.stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))
