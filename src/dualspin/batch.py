@@ -410,42 +410,45 @@ def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
     return s, ok
 
 
-def closed_loop_matrices(b: Batch, passive=False, pade_order=6) -> np.ndarray:
-    """Stacked closed-loop A matrices (N, n, n): plant (:func:`plant.state_matrices`) with the
-    controller in controllable canonical form (a delay by its Pade approximant)."""
-    p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
-    Ap, Bp, iz = state_matrices(p)
+def controller_matrices(b: Batch, pade_order: int = 6):
+    """The controllers of the batch in controllable canonical form, stacked:
+    (Ac (N, k, k), Cc (N, k), Dc (N,)) with Bc = e_1, i.e. x_c' = Ac x_c + e_1 theta and
+    G theta = Cc x_c + Dc theta; a delay enters by its Pade approximant of ``pade_order``."""
     num, den = list(b.num), list(b.den)
     if np.any(b.delay):
         pn, pd = pade_coefficients(b.delay, pade_order)
         num, den = poly_mul(num, pn), poly_mul(den, pd)
         lead = den[0]
         num, den = [x / lead for x in num], [x / lead for x in den]
-    N = b.n
-    k = len(den) - 1
+    N, k = b.n, len(den) - 1
     num = [np.broadcast_to(x, (N,)) for x in [0.0] * (len(den) - len(num)) + num]
     den = [np.broadcast_to(x, (N,)) for x in den]
-    Dc = num[0]
-    # strictly proper remainder: num - Dc den, coefficients of s^{k-1} .. s^0
-    rem = [num[i] - Dc * den[i] for i in range(1, k + 1)]
-    n = Ap.shape[-1]
-    A = np.zeros((N, n + k, n + k))
-    A[:, :n, :n] = Ap - Bp[:, :, None] * Dc[:, None, None] * _row(iz, n)[None, None, :]
+    Dc = np.array(num[0], float)
+    Ac = np.zeros((N, k, k))
     if k:
-        Ac = np.zeros((N, k, k))
         Ac[:, 0, :] = -np.stack(den[1:], axis=-1)
         Ac[:, 1:, :-1] = np.eye(k - 1)
-        Cc = np.stack(rem, axis=-1)
-        A[:, :n, n:] = -Bp[:, :, None] * Cc[:, None, :]
-        A[:, n, :n] = _row(iz, n)                       # Bc = e_1: x_c' = Ac x_c + e_1 theta
+    # strictly proper remainder num - Dc den: coefficients of s^{k-1} .. s^0
+    Cc = np.stack([num[i] - Dc * den[i] for i in range(1, k + 1)], axis=-1) if k else np.zeros((N, 0))
+    return Ac, Cc, Dc
+
+
+def closed_loop_matrices(b: Batch, passive=False, pade_order=6) -> np.ndarray:
+    """Stacked closed-loop A matrices (N, n, n): plant (:func:`plant.state_matrices`) with the
+    controller of :func:`controller_matrices`, T_z = -(Cc x_c + Dc theta_z)."""
+    p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
+    Ap, Bp, iz = state_matrices(p)
+    Ac, Cc, Dc = controller_matrices(b, pade_order)
+    N, n, k = b.n, Ap.shape[-1], Ac.shape[-1]
+    row = np.zeros(n)
+    row[iz] = 1.0
+    A = np.zeros((N, n + k, n + k))
+    A[:, :n, :n] = Ap - Bp[:, :, None] * Dc[:, None, None] * row[None, None, :]
+    A[:, :n, n:] = -Bp[:, :, None] * Cc[:, None, :]
+    if k:
+        A[:, n, :n] = row
         A[:, n:, n:] = Ac
     return A
-
-
-def _row(iz, n):
-    e = np.zeros(n)
-    e[iz] = 1.0
-    return e
 
 
 def pade_coefficients(T, order: int):

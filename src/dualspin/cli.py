@@ -257,6 +257,76 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    import time
+    import warnings
+
+    from .analysis import analyze
+    from .config import load
+    from .simulate import SimOptions, simulate
+    from .units import cli_quantity
+
+    d = load(args.config)
+    opt = SimOptions(
+        model=args.model,
+        duration=cli_quantity(args.duration, "--duration", "time") if args.duration is not None else None,
+        nutation_rate=(cli_quantity(args.nutation_rate, "--nutation-rate", "angular_rate")
+                       if args.nutation_rate is not None else SimOptions.nutation_rate),
+        mode_amplitude=args.mode_amplitude, controller=not args.open_loop,
+        rtol=args.rtol, atol=args.atol)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        r = simulate(d, opt)
+    wall = time.perf_counter() - t0
+    for w in r.warnings:
+        print(f"dualspin: warning: {w}", file=sys.stderr)
+    a = analyze(d.vehicle, d.controller, d.name)
+    if args.csv:
+        cols = r.columns()
+        names = list(cols)
+        body = "\n".join(",".join(f"{x:.10g}" for x in row) for row in zip(*[cols[k].tolist() for k in names]))
+        write_atomic(Path(args.csv), ",".join(names) + "\n" + body + "\n")
+    if args.plot:
+        from . import plots
+        fig = plots.transient_figure(r, title=f"{d.name}: {r.model} simulation")
+        out = Path(args.plot)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        part = out.with_name(f".{out.name}.part{out.suffix}")
+        plots.save(fig, part)
+        os.replace(part, out)
+    out = r.to_dict()
+    out["wall_time_s"] = wall
+    if a.nutation:
+        nd = a.nutation.to_dict()
+        out["analysis"] = {"tau_exact_s": nd["tau_exact_s"], "tau_net_exact_s": nd["tau_net_exact_s"]}
+    out.setdefault("analysis", {})["flex_damping_exact"] = [f.exact.damping_ratio for f in a.flex_modes]
+    if args.json:
+        print(dumps(out))
+        return 0
+    print(f"{d.name}: {out['model']} simulation, {out['duration_s']:.4g} s, {out['samples']} samples, "
+          f"{out['steps']} steps, {wall:.2f} s wall")
+    if a.nutation:
+        target = out["analysis"]["tau_net_exact_s"]
+        nf = r.nutation_fit
+        if nf is None:
+            print("  nutation: too few extrema to fit")
+        else:
+            rel = f" ({nf.tau / target - 1:+.2%} vs the exact root's {target:.5g} s)" if target else ""
+            print(f"  nutation tau fitted: {nf.tau:.6g} +- {nf.tau_sigma:.2g} s{rel}")
+    for i, (f, z) in enumerate(zip(r.flex_fits, out["analysis"]["flex_damping_exact"])):
+        if f is None:
+            print(f"  flex mode {i}: too few extrema to fit")
+        else:
+            print(f"  flex mode {i} damping fitted: {100 * f.damping_ratio:.4f} +- {100 * f.damping_ratio_sigma:.2g} % "
+                  f"(exact root {100 * z:.4f} %)")
+    print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)")
+    for name in ("csv", "plot"):
+        if getattr(args, name):
+            print(f"  wrote {getattr(args, name)}")
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from .analysis import analyze
     from .config import load
@@ -328,6 +398,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--y", metavar="COLUMN", help="result column to plot (default: nutation tau or mode damping)")
     _parallel_args(s)
     s.set_defaults(func=cmd_sweep)
+
+    sm = sub.add_parser("simulate", help="time simulation (linear or nonlinear) and the fitted decay",
+                        description="Simulate a nutation transient (dual-spin) or a modal transient and fit "
+                                    "the decay; compare it with the exact roots.")
+    sm.add_argument("config", metavar="CONFIG")
+    sm.add_argument("--model", choices=["linear", "nonlinear"], default="nonlinear")
+    sm.add_argument("--duration", metavar="S", help="simulated time, e.g. 900 or '15 min' (default 900 s "
+                                                  "with nutation, about 12 decay times otherwise)")
+    sm.add_argument("--nutation-rate", metavar="RATE", help="initial transverse rate (default 0.005 rad/s)")
+    sm.add_argument("--mode-amplitude", type=float, default=1e-3, metavar="Q",
+                    help="initial modal coordinate of every flexible mode (default 1e-3)")
+    sm.add_argument("--open-loop", action="store_true", help="despin controller off")
+    sm.add_argument("--rtol", type=float, default=1e-10, help="nonlinear integrator relative tolerance")
+    sm.add_argument("--atol", type=float, default=1e-13, help="nonlinear integrator absolute tolerance")
+    sm.add_argument("--json", action="store_true", help="print the JSON result")
+    sm.add_argument("--csv", metavar="F", help="write the time histories to F")
+    sm.add_argument("--plot", metavar="F", help="draw the time histories (PNG/SVG/PDF)")
+    sm.set_defaults(func=cmd_simulate)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
                        description="Monte Carlo over dispersed config keys, reproducible with --seed.")

@@ -17,13 +17,15 @@ from pathlib import Path
 from .compensators import STAGE_KEYS, Controller, Stage
 from .errors import ConfigError, ConfigFileError, DualSpinError
 from .units import parse_quantity
-from .vehicle import DualSpinVehicle, FlexMode, PassiveDamping
+from .vehicle import Damper, DualSpinVehicle, FlexMode, PassiveDamping
 
-TOP_KEYS = {"name", "description", "vehicle", "controller", "flex_modes", "passive"}
+TOP_KEYS = {"name", "description", "vehicle", "controller", "flex_modes", "passive", "damper"}
 VEHICLE_KEYS = {"Ixx": "inertia", "Iyy": "inertia", "Izz_payload": "inertia",
                 "Izz_rotor": "inertia", "Ixz_payload": "inertia", "spin_rate": "angular_rate"}
 FLEX_KEYS = {"frequency": "frequency", "effective_inertia": "inertia", "zeta": "dimensionless"}
 PASSIVE_KEYS = {"time_constant": "time"}
+DAMPER_KEYS = {"mass": "mass", "position": "length", "axis": "dimensionless",
+               "stiffness": "stiffness", "damping": "damping"}
 CONTROLLER_KEYS = {"gain", "stages"}
 
 EXAMPLES = ("paper_despin", "paper_pointing", "paper_pointing_no_notch")
@@ -123,10 +125,31 @@ def vehicle_from_dict(d: dict) -> DualSpinVehicle:
             passive = PassiveDamping(**q)
         except DualSpinError as e:
             raise _with_input(e.rekeyed("passive"), d) from None
+    damper = _damper(d) if "damper" in d else None
     try:
-        return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, **vq)
+        return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, damper=damper, **vq)
     except DualSpinError as e:
         raise _with_input(e, d) from None
+
+
+def _damper(d: dict) -> Damper:
+    t = _table(d["damper"], "damper")
+    _check_keys(t, DAMPER_KEYS, "damper")
+    q = {}
+    for k, kind in DAMPER_KEYS.items():
+        if k not in t:
+            raise ConfigError("missing required key", f"damper.{k}")
+        if k in ("position", "axis"):
+            v = t[k]
+            if not isinstance(v, list) or len(v) != 3:
+                raise ConfigError("expected a list of three components [x, y, z]", f"damper.{k}")
+            q[k] = tuple(parse_quantity(x, f"damper.{k}.{j}", kind) for j, x in enumerate(v))
+        else:
+            q[k] = parse_quantity(t[k], f"damper.{k}", kind)
+    try:
+        return Damper(**q)
+    except DualSpinError as e:
+        raise _with_input(e.rekeyed("damper"), d) from None
 
 
 def _with_input(e: DualSpinError, d: dict) -> DualSpinError:

@@ -2,9 +2,9 @@
 
 ``dualspin montecarlo CONFIG --samples N --disperse KEY=normal(MEAN,SD)|uniform(LO,HI) --seed S``.
 
-Samples are drawn per chunk from ``numpy.random.default_rng([seed, chunk])``,
-so a run is reproducible with its seed and identical on a thread pool or a
-Dask cluster. **Non-physical draws** (a normal that reaches a negative inertia
+Samples are drawn per chunk from ``numpy.random.default_rng([seed, chunk index])``,
+so a run is reproducible with its seed and chunk size (``--chunk``, reported
+as ``chunk``) and identical on any number of threads or on a Dask cluster. **Non-physical draws** (a normal that reaches a negative inertia
 or r >= 1) are redrawn: each dispersion is truncated to the physical region,
 the number of redraws is reported per key (``rejected``), and a distribution
 that is mostly non-physical (more than half of a chunk still invalid after
@@ -23,7 +23,7 @@ from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
 from .sweep import CHUNK, evaluate
-from .units import parse_quantity
+from .units import cli_quantity
 
 PERCENTILES = (1, 5, 50, 95, 99)
 N_WORST = 5
@@ -61,7 +61,7 @@ def parse_disperse(design: Design, text: str) -> Dispersion:
     key, dist, a, b, unit = m.groups()
     kind = parameter_kind(design, key)
     a, b = (f"{x.strip()} {unit}".strip() if unit else x.strip() for x in (a, b))
-    x, y = parse_quantity(a, key, kind), parse_quantity(b, key, kind)
+    x, y = cli_quantity(a, key, kind), cli_quantity(b, key, kind)
     if dist == "normal" and not y > 0:
         raise ConfigError(f"--disperse {text!r}: the standard deviation must be positive", key)
     if dist == "uniform" and not x < y:
@@ -97,6 +97,7 @@ class MonteCarloResult:
     samples: int
     seed: int
     exact: bool
+    chunk: int
     dispersions: list[Dispersion]
     p_unstable: dict
     percentiles: dict
@@ -104,7 +105,7 @@ class MonteCarloResult:
     rejected: dict
 
     def to_dict(self) -> dict:
-        return {"samples": self.samples, "seed": self.seed, "exact": self.exact,
+        return {"samples": self.samples, "seed": self.seed, "chunk": self.chunk, "exact": self.exact,
                 "dispersions": [d.to_dict() for d in self.dispersions],
                 "p_unstable": self.p_unstable, "percentiles": self.percentiles,
                 "worst": self.worst, "rejected": self.rejected,
@@ -151,5 +152,5 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact:
         order = np.argsort(np.where(np.isfinite(v), v, np.inf), kind="stable")[:N_WORST]
         worst[k.rsplit(".", 1)[0]] = [{"index": int(i), k.rsplit(".", 1)[1]: float(v[i]),
                                         **{key: float(x[i]) for key, x in vals.items()}} for i in order]
-    return MonteCarloResult(int(next(iter(metrics.values())).size) if metrics else 0, seed, exact, disps,
+    return MonteCarloResult(int(next(iter(metrics.values())).size) if metrics else 0, seed, exact, chunk, disps,
                             p_unstable, pct, worst, rejected)

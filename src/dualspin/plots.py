@@ -98,3 +98,58 @@ def save(fig, path) -> None:
     """Save a figure (format from the extension) and close it."""
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def transient_figure(sim, title: str | None = None, analysis=None):
+    """Time histories of a :class:`dualspin.simulate.SimResult`: transverse rates with the
+    fitted envelope, payload azimuth, motor torque, rotor rate and modal coordinates."""
+    panels = []
+    if sim.has_nutation:
+        panels += ["rates", "azimuth", "torque", "rotor"]
+    else:
+        panels += ["azimuth", "torque"]
+    if sim.modal.shape[1]:
+        panels.append("modal")
+    if sim.damper is not None:
+        panels.append("damper")
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.9 * len(panels) + 0.8), sharex=True,
+                             layout="constrained")
+    axes = np.atleast_1d(axes)
+    t = sim.t
+    for ax, p in zip(axes, panels):
+        if p == "rates":
+            ax.plot(t, sim.omega[:, 0], lw=0.6, label=r"$\omega_x$")
+            ax.plot(t, sim.omega[:, 1], lw=0.6, label=r"$\omega_y$", alpha=0.7)
+            f = sim.nutation_fit
+            if f is not None:
+                env = np.max(np.abs(sim.omega[t >= f.t_start, 0][:50])) * np.exp(-(t - f.t_start) / f.tau)
+                m = t >= f.t_start
+                ax.plot(t[m], env[m], "k--", lw=0.9, label=f"fit: tau = {f.tau:.4g} s")
+                ax.plot(t[m], -env[m], "k--", lw=0.9)
+            ax.set_ylabel("rate [rad/s]")
+        elif p == "azimuth":
+            ax.plot(t, np.degrees(sim.azimuth), lw=0.7, color="C2")
+            ax.set_ylabel("azimuth [deg]")
+        elif p == "torque":
+            ax.plot(t, sim.torque, lw=0.7, color="C3")
+            ax.set_ylabel("motor torque [N m]")
+        elif p == "rotor":
+            ax.plot(t, sim.rotor_rate * 60 / (2 * math.pi), lw=0.7, color="C4")
+            ax.set_ylabel("rotor [rpm]")
+            ax.ticklabel_format(axis="y", useOffset=False)
+        elif p == "modal":
+            for i in range(sim.modal.shape[1]):
+                f = sim.flex_fits[i] if i < len(sim.flex_fits) else None
+                lab = f"q{i}" + (f": zeta = {100 * f.damping_ratio:.3f} %" if f else "")
+                ax.plot(t, sim.modal[:, i], lw=0.6, label=lab)
+            ax.set_ylabel(r"modal q [$\sqrt{kg\,m^2}$]")
+        elif p == "damper":
+            ax.plot(t, sim.damper, lw=0.7, color="C5")
+            ax.set_ylabel("damper u [m]")
+        if p in ("rates", "modal"):
+            ax.legend(fontsize=8, loc="upper right")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        axes[0].set_title(title, fontsize=10)
+    return fig

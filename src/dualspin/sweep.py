@@ -25,7 +25,7 @@ from .batch import closed_forms, exact_roots, make_batch, parameter_kind
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
-from .units import parse_quantity
+from .units import cli_quantity
 
 CHUNK = 1 << 16
 
@@ -54,7 +54,7 @@ def parse_vary(design: Design, text: str) -> Axis:
                           "--vary")
     key, a, b, n, spacing = m.groups()
     kind = parameter_kind(design, key)
-    lo, hi = parse_quantity(a.strip(), key, kind), parse_quantity(b.strip(), key, kind)
+    lo, hi = cli_quantity(a.strip(), key, kind), cli_quantity(b.strip(), key, kind)
     try:
         n = int(n)
     except ValueError:
@@ -187,7 +187,12 @@ def check_corners(design: Design, axes: list[Axis]) -> None:
     """Fail fast on a non-physical grid: every validity condition is monotone or convex in each
     key, so the grid's corners are its extreme points."""
     corners = np.array(np.meshgrid(*[[0, a.n - 1] for a in axes], indexing="ij")).reshape(len(axes), -1)
-    make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
+    try:
+        make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
+    except ConfigError as e:
+        msg = e.message.split(" at ")[0] if " points (first: " in e.message else e.message
+        bad = e.message.split("(first: ")[-1].rstrip(")") if "(first: " in e.message else ""
+        raise ConfigError(f"{msg} at a corner of the grid" + (f" ({bad})" if bad else ""), e.key) from None
 
 
 def run(design: Design, axes: list[Axis], exact: bool = False, chunk: int = CHUNK,

@@ -33,6 +33,10 @@ KINDS: dict[str, tuple[str, str]] = {
     "gain": ("N * m / rad", "a torque per angle, e.g. '0.6 ft*lbf/deg'"),
     "dimensionless": ("dimensionless", "a plain number"),
     "angle": ("rad", "an angle, e.g. '10 deg'"),
+    "mass": ("kg", "a mass, e.g. '2 kg' or '0.1 slug'"),
+    "length": ("m", "a length, e.g. '1.2 m' or '3 ft'"),
+    "stiffness": ("N / m", "a spring stiffness, e.g. '50 N/m' or '3 lbf/ft'"),
+    "damping": ("N * s / m", "a damping coefficient, e.g. '2 N*s/m'"),
 }
 
 
@@ -82,3 +86,11 @@ def format_quantity(x: float, unit: str, to: str | None = None, digits: int = 4)
 def si_unit(kind: str) -> str:
     """The unit of the SI value the core uses for ``kind`` (Hz for ``frequency``)."""
     return "Hz" if kind == "frequency" else KINDS[kind][0].replace(" ", "")
+
+
+def cli_quantity(text: str, key: str, kind: str) -> float:
+    """A command-line quantity: a bare number is SI (as in the configuration), else a string with units."""
+    try:
+        return parse_quantity(float(text), key, kind)
+    except ValueError:
+        return parse_quantity(text, key, kind)

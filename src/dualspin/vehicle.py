@@ -81,6 +81,52 @@ class PassiveDamping:
 
 
 @dataclass(frozen=True)
+class Damper:
+    """A spring-mass-dashpot nutation damper mounted on the despun payload.
+
+    A point mass ``mass`` (kg) slides along the unit ``axis`` (payload frame)
+    through its rest point ``position`` (m, from the vehicle's centre of mass),
+    restrained by ``stiffness`` (N/m) and ``damping`` (N s/m). The vehicle
+    inertias of ``[vehicle]`` *include* the damper mass at rest, so the rigid
+    remainder J - m (|b|^2 I - b b^T) must stay positive definite. The vehicle
+    rotates about its fixed centre of mass (the damper mass is small against
+    the vehicle's), so the angular momentum about it is conserved exactly.
+    """
+
+    mass: float
+    position: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    stiffness: float
+    damping: float
+
+    def __post_init__(self):
+        _positive(self.mass, "mass", "damper mass")
+        _positive(self.stiffness, "stiffness", "damper stiffness")
+        if not (self.damping >= 0 and math.isfinite(self.damping)):
+            raise ModelError(f"must be >= 0, got {self.damping!r}", "damping")
+        for name in ("position", "axis"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                raise ModelError("expected three finite components (x, y, z)", name)
+            object.__setattr__(self, name, v)
+        n = math.sqrt(sum(x * x for x in self.axis))
+        if n == 0:
+            raise ModelError("the damper axis must not be zero", "axis")
+        object.__setattr__(self, "axis", tuple(x / n for x in self.axis))
+
+    @property
+    def frequency(self) -> float:
+        """Natural frequency sqrt(k/m) of the damper mass on a non-rotating body, rad/s."""
+        return math.sqrt(self.stiffness / self.mass)
+
+
+def point_mass_inertia(mass: float, r) -> "list[list[float]]":
+    """m (|r|^2 I - r r^T): the inertia of a point mass about the origin."""
+    r2 = sum(x * x for x in r)
+    return [[mass * ((r2 if i == j else 0.0) - r[i] * r[j]) for j in range(3)] for i in range(3)]
+
+
+@dataclass(frozen=True)
 class DualSpinVehicle:
     """A dual-spin spacecraft with despun payload, or a single-axis body.
 
@@ -97,6 +143,7 @@ class DualSpinVehicle:
     spin_rate: float | None = None
     flex_modes: tuple[FlexMode, ...] = field(default_factory=tuple)
     passive: PassiveDamping | None = None
+    damper: Damper | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "flex_modes", tuple(self.flex_modes))
@@ -133,6 +180,11 @@ class DualSpinVehicle:
         for i, m in enumerate(self.flex_modes):
             if not isinstance(m, FlexMode):
                 raise ModelError(f"expected a FlexMode, got {type(m).__name__}", f"flex_modes.{i}")
+        if self.damper is not None:
+            if not self.has_nutation:
+                raise ModelError("a nutation damper needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, "
+                                 "spin_rate)", "damper")
+            self._check_damper()
         rho = sum(self.rhos)
         if self.r + rho >= 1:
             i = max(range(len(self.rhos)), key=self.rhos.__getitem__) if self.rhos else 0
@@ -140,6 +192,28 @@ class DualSpinVehicle:
                 f"r + sum(delta_f^2/Izz_payload) = {self.r + rho:.4g} >= 1: the payload "
                 "mass matrix is not positive definite (modal effective inertias exceed the "
                 "payload inertia)", f"flex_modes.{i}.effective_inertia")
+
+    def _check_damper(self) -> None:
+        J = self.inertia_matrix(rigid=True)
+        # positive definite iff all leading principal minors are positive
+        m1 = J[0][0]
+        m2 = J[0][0] * J[1][1] - J[0][1] * J[1][0]
+        m3 = (J[0][0] * (J[1][1] * J[2][2] - J[1][2] * J[2][1]) - J[0][1] * (J[1][0] * J[2][2] - J[1][2] * J[2][0])
+              + J[0][2] * (J[1][0] * J[2][1] - J[1][1] * J[2][0]))
+        if not (m1 > 0 and m2 > 0 and m3 > 0):
+            raise ModelError(
+                f"damper mass {self.damper.mass:.6g} kg at {self.damper.position} m leaves a rigid "
+                "remainder J - m(|b|^2 I - b b^T) that is not positive definite: the vehicle "
+                "inertias must include the damper mass", "damper.mass")
+
+    def inertia_matrix(self, rigid: bool = False) -> "list[list[float]]":
+        """Spin-axis-despun inertia matrix [[Ixx, 0, -Ixz], [0, Iyy, 0], [-Ixz, 0, Izz^P]] (kg m^2);
+        ``rigid`` subtracts the damper mass at rest."""
+        J = [[self.Ixx, 0.0, -self.Ixz_payload], [0.0, self.Iyy, 0.0], [-self.Ixz_payload, 0.0, self.Izz_payload]]
+        if rigid and self.damper is not None:
+            P = point_mass_inertia(self.damper.mass, self.damper.position)
+            J = [[J[i][j] - P[i][j] for j in range(3)] for i in range(3)]
+        return J
 
     # --- derived quantities -------------------------------------------------
     @property

@@ -1,0 +1,320 @@
+"""Time-domain simulation of the coupled system: linear and fully nonlinear.
+
+* ``linear``: the closed loop of Eqs. (1)-(4) plus hybrid-coordinate modes plus
+  the controller, from the same state matrices the analysis uses
+  (:func:`dualspin.batch.closed_loop_matrices`), augmented with the transverse
+  attitude angles and the rotor rate for the momentum check, and propagated
+  exactly by the matrix exponential on the output grid.
+* ``nonlinear``: quaternion attitude, full gyroscopic terms, rotor rate,
+  sensed azimuth, modes and a physical damper (:mod:`dualspin.nonlinear`).
+
+The transients are then measured (:mod:`dualspin.decay`): the nutation time
+constant from the envelope of omega_x, each flexible mode's damping ratio from
+its modal coordinate, each with the fit's standard error.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from .batch import Batch, closed_loop_matrices, controller_matrices
+from .config import Design
+from .decay import DecayFit, fit_decay
+from .errors import ConfigError
+from .plant import state_names
+from .roots import closed_loop_eigenvalues
+
+MODELS = ("linear", "nonlinear")
+DEFAULT_NUTATION_RATE = 0.005      # rad/s, the issue's initial transverse rate
+DEFAULT_MODE_AMPLITUDE = 1e-3      # initial modal coordinate q (sqrt(kg m^2) rad)
+
+
+class SensorModelWarning(UserWarning):
+    """The initial nutation is too large for the small-angle azimuth sensor model."""
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """What to simulate and how precisely (SI)."""
+
+    model: str = "nonlinear"
+    duration: float | None = None          # default: 900 s with nutation, else 12/(omega_f zeta_cl)
+    nutation_rate: float = DEFAULT_NUTATION_RATE
+    mode_amplitude: float = DEFAULT_MODE_AMPLITUDE
+    controller: bool = True
+    rtol: float = 1e-10
+    atol: float = 1e-13
+    samples_per_period: int = 24
+    max_steps: int = 50_000_000
+
+    def validate(self) -> None:
+        if self.model not in MODELS:
+            raise ConfigError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}", "--model")
+        if self.duration is not None and not (self.duration > 0 and math.isfinite(self.duration)):
+            raise ConfigError(f"duration must be positive, got {self.duration!r} s", "--duration")
+        if self.duration is not None and self.duration > 1e6:
+            raise ConfigError(f"duration {self.duration:g} s is absurd (limit 1e6 s)", "--duration")
+        if not math.isfinite(self.nutation_rate):
+            raise ConfigError("must be finite", "--nutation-rate")
+        if not (1e-14 <= self.rtol <= 1e-2):
+            raise ConfigError(f"rtol = {self.rtol:g} is outside [1e-14, 1e-2]", "--rtol")
+        if not (0 < self.atol <= 1e-2):
+            raise ConfigError(f"atol = {self.atol:g} is outside (0, 1e-2]", "--atol")
+        if not (4 <= self.samples_per_period <= 10000):
+            raise ConfigError("samples per period must be in [4, 10000]", "--samples-per-period")
+
+
+@dataclass
+class SimResult:
+    """Time histories (SI) and the decay measured from them."""
+
+    model: str
+    t: np.ndarray
+    omega: np.ndarray              # (N, 3) payload body rates
+    azimuth: np.ndarray            # sensed payload azimuth psi (rad)
+    torque: np.ndarray             # despin motor torque on the payload (N m)
+    rotor_rate: np.ndarray         # rotor inertial spin rate (rad/s)
+    modal: np.ndarray              # (N, m) modal coordinates
+    momentum: np.ndarray           # (N, 3) inertial angular momentum (N m s)
+    damper: np.ndarray | None      # damper displacement (m)
+    nutation_fit: DecayFit | None
+    flex_fits: list = field(default_factory=list)
+    steps: int = 0
+    has_nutation: bool = True
+    warnings: list = field(default_factory=list)
+
+    @property
+    def momentum_drift(self) -> float:
+        """Largest relative change of the inertial angular momentum vector."""
+        H0 = self.momentum[0]
+        n = np.linalg.norm(H0)
+        return float(np.max(np.linalg.norm(self.momentum - H0, axis=1)) / n) if n > 0 else 0.0
+
+    @property
+    def tau_fit(self) -> float | None:
+        return self.nutation_fit.tau if self.nutation_fit else None
+
+    def to_dict(self) -> dict:
+        nf = self.nutation_fit
+        return {
+            "model": self.model,
+            "duration_s": float(self.t[-1]),
+            "samples": int(self.t.size),
+            "steps": self.steps,
+            "tau_fit_s": nf.tau if nf else None,
+            "tau_fit_sigma_s": nf.tau_sigma if nf else None,
+            "nutation_fit": nf.to_dict() if nf else None,
+            "flex_damping_fit": [f.damping_ratio if f else None for f in self.flex_fits],
+            "flex_damping_fit_sigma": [f.damping_ratio_sigma if f else None for f in self.flex_fits],
+            "flex_fits": [f.to_dict() if f else None for f in self.flex_fits],
+            "momentum_drift": self.momentum_drift,
+            "warnings": self.warnings,
+        }
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Time histories as named columns (for CSV)."""
+        out = {"t_s": self.t}
+        if self.has_nutation:
+            out.update({"omega_x_rad_s": self.omega[:, 0], "omega_y_rad_s": self.omega[:, 1]})
+        out.update({"omega_z_rad_s": self.omega[:, 2], "azimuth_rad": self.azimuth, "torque_N_m": self.torque})
+        if self.has_nutation:
+            out["rotor_rate_rad_s"] = self.rotor_rate
+        for i in range(self.modal.shape[1]):
+            out[f"q{i}"] = self.modal[:, i]
+        if self.damper is not None:
+            out["damper_u_m"] = self.damper
+        out.update({"H_X_N_m_s": self.momentum[:, 0], "H_Y_N_m_s": self.momentum[:, 1],
+                    "H_Z_N_m_s": self.momentum[:, 2]})
+        return out
+
+
+def _grid(design: Design, opt: SimOptions, eig: np.ndarray) -> np.ndarray:
+    v = design.vehicle
+    freqs = ([abs(v.s_o)] if v.has_nutation else []) + [m.omega / math.sqrt(1 - rho)
+                                                       for m, rho in zip(v.flex_modes, v.rhos)]
+    if v.damper is not None:
+        freqs.append(v.damper.frequency)
+    w_max = max(freqs) if freqs else 1.0
+    dt = 2 * math.pi / w_max / opt.samples_per_period
+    dur = opt.duration
+    if dur is None:
+        if v.has_nutation:
+            dur = 900.0
+        else:   # about 12 closed-loop decay times of the slowest mode, at least 1 s
+            osc = eig[np.abs(eig.imag) > 0.5 * min(m.omega for m in v.flex_modes)] if v.flex_modes else eig
+            rate = max(float(np.min(np.abs(osc.real))) if osc.size else 1.0, 1e-3)
+            dur = min(max(12.0 / rate, 1.0), 600.0)
+    n = int(math.ceil(dur / dt))
+    if n > 20_000_000:
+        raise ConfigError(f"{n} output samples: the duration is absurd for this vehicle's frequencies",
+                          "--duration")
+    return np.linspace(0.0, n * dt, n + 1)
+
+
+def _warn_sensor(design: Design, opt: SimOptions) -> list:
+    v = design.vehicle
+    if not v.has_nutation or opt.nutation_rate == 0:
+        return []
+    cone = math.degrees(math.atan2(v.Ixx * abs(opt.nutation_rate), v.rotor_momentum))
+    if cone > 10.0:
+        msg = (f"initial nutation cone angle {cone:.1f} deg (nutation rate {opt.nutation_rate:g} rad/s) "
+               "is beyond the small-angle sensor model (about 10 deg): the sensed azimuth then carries "
+               "a large kinematic coupling and the linear analysis does not hold")
+        warnings.warn(msg, SensorModelWarning, stacklevel=3)
+        return [msg]
+    return []
+
+
+def _fit_start(eig: np.ndarray, mode_freqs: list[float], t_end: float) -> float:
+    """Skip the loop's own transients: 5 time constants of its slowest non-mode root (<= 30 % of the run)."""
+    others = eig
+    for w in mode_freqs:
+        others = others[np.abs(np.abs(others.imag) - w) > 0.05 * w]
+    others = others[others.real < 0]
+    if not others.size:
+        return 0.0
+    return min(5.0 / float(np.min(-others.real)), 0.3 * t_end)
+
+
+def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
+    """Simulate ``design`` from an initial nutation (dual-spin) or modal displacement and fit the decay."""
+    opt.validate()
+    v, c = design.vehicle, design.controller
+    warn = _warn_sensor(design, opt)
+    b = Batch.of(v, c)
+    eig = closed_loop_eigenvalues(v, c, passive=True)
+    t = _grid(design, opt, eig)
+    if opt.model == "linear" or not v.has_nutation:
+        res = _linear(design, b, t, opt)
+        res.model = opt.model if v.has_nutation else f"{opt.model} (a single-axis body is linear)"
+    else:
+        res = _nonlinear(design, b, t, opt)
+    res.warnings = warn + res.warnings
+    mode_freqs = ([abs(v.s_o)] if v.has_nutation else []) + [m.omega / math.sqrt(1 - rho)
+                                                            for m, rho in zip(v.flex_modes, v.rhos)]
+    t0 = _fit_start(eig, mode_freqs, float(t[-1]))
+    if v.has_nutation:
+        res.nutation_fit = fit_decay(res.t, res.omega[:, 0], t0)
+    res.flex_fits = [fit_decay(res.t, res.modal[:, i], t0) for i in range(res.modal.shape[1])]
+    return res
+
+
+def _initial(design: Design, opt: SimOptions, nk: int) -> tuple[float, float]:
+    v = design.vehicle
+    wx = opt.nutation_rate if v.has_nutation else 0.0
+    q0 = opt.mode_amplitude if v.flex_modes else 0.0
+    return wx, q0
+
+
+def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResult:
+    v = design.vehicle
+    A = closed_loop_matrices(b, passive=True)[0]
+    Ac, Cc, Dc = controller_matrices(b)
+    Cc, Dc = Cc[0], float(Dc[0])
+    names = state_names(v)
+    n, k, m = len(names), Cc.size, len(v.flex_modes)
+    iz = names.index("theta_z")
+    if not opt.controller:   # open loop: zero the feedback terms
+        from .plant import plant_params, state_matrices
+        Ap, _, _ = state_matrices(plant_params(v, passive=True))
+        A = A.copy()
+        A[:n, :] = 0.0
+        A[:n, :n] = Ap
+        Cc, Dc = np.zeros_like(Cc), 0.0
+    # augment: transverse angles theta_x, theta_y and the rotor rate change (dual-spin only)
+    na = n + k + (3 if v.has_nutation else 0)
+    Aa = np.zeros((na, na))
+    Aa[:n + k, :n + k] = A
+    gain_row = np.zeros(n + k)            # G theta = Cc x_c + Dc theta_z = -T_z
+    gain_row[iz] = Dc
+    gain_row[n:] = Cc
+    if v.has_nutation:
+        Aa[n + k, 0] = 1.0                # theta_x' = omega_x
+        Aa[n + k + 1, 1] = 1.0            # theta_y' = omega_y
+        Aa[n + k + 2, :n + k] = gain_row / v.Izz_rotor   # Izz^R d(omega_s)' = -T_z
+    x0 = np.zeros(na)
+    wx, q0 = _initial(design, opt, k)
+    if v.has_nutation:
+        x0[0] = wx
+    for i in range(m):
+        x0[names.index(f"q{i}")] = q0
+    dt = t[1] - t[0]
+    Phi = expm(Aa * dt)
+    X = np.empty((t.size, na))
+    X[0] = x0
+    for j in range(1, t.size):
+        X[j] = Phi @ X[j - 1]
+    torque = -(X[:, :n + k] @ gain_row)
+    omega = np.zeros((t.size, 3))
+    if v.has_nutation:
+        omega[:, 0], omega[:, 1] = X[:, 0], X[:, 1]
+    omega[:, 2] = X[:, names.index("omega_z")]
+    modal = np.column_stack([X[:, names.index(f"q{i}")] for i in range(m)]) if m else np.zeros((t.size, 0))
+    qdot = np.column_stack([X[:, names.index(f"q{i}_dot")] for i in range(m)]) if m else np.zeros((t.size, 0))
+    deltas = np.sqrt([md.effective_inertia for md in v.flex_modes])
+    Hz = v.Izz_payload * omega[:, 2] + (qdot @ deltas if m else 0.0)
+    if v.has_nutation:
+        h = v.rotor_momentum
+        rotor = v.spin_rate + X[:, n + k + 2]
+        Hx = v.Ixx * omega[:, 0] - v.Ixz_payload * omega[:, 2] + X[:, n + k + 1] * h
+        Hy = v.Iyy * omega[:, 1] - X[:, n + k] * h
+        Hz = Hz - v.Ixz_payload * omega[:, 0] + v.Izz_rotor * rotor
+        H = np.column_stack([Hx, Hy, Hz])
+    else:
+        rotor = np.zeros(t.size)
+        H = np.column_stack([np.zeros(t.size), np.zeros(t.size), Hz])
+    return SimResult("linear", t, omega, X[:, iz], torque, rotor, modal, H, None, None,
+                     steps=t.size - 1, has_nutation=v.has_nutation)
+
+
+def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResult:
+    from . import nonlinear as nl
+
+    v = design.vehicle
+    Ac, Cc, Dc = controller_matrices(b)
+    Ac, Cc, Dc = Ac[0], Cc[0], float(Dc[0])
+    m, k = len(v.flex_modes), Cc.size
+    J = np.array(v.inertia_matrix(rigid=True))
+    sigma = v.passive.rate if v.passive else 0.0
+    P = nl.pack(J, v.Izz_rotor, np.sqrt([md.effective_inertia for md in v.flex_modes]),
+                [md.zeta for md in v.flex_modes], [md.omega for md in v.flex_modes],
+                Ac, Cc, Dc, 1.0 if opt.controller else 0.0, sigma, v.damper)
+    nd = 2 if v.damper is not None else 0
+    y0 = np.zeros(8 + 2 * m + k + nd)
+    wx, q0 = _initial(design, opt, k)
+    y0[4], y0[7] = wx, v.spin_rate
+    y0[8:8 + m] = q0
+    # inertial frame: Z along the initial angular momentum, X the projection of the payload x-axis
+    y0[0] = 1.0
+    Hb = nl.momentum_body(y0, P)
+    z = Hb / np.linalg.norm(Hb)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    R = np.vstack([x, np.cross(z, x), z])          # body -> inertial
+    y0[:4] = _quaternion(R)
+    Y, steps, ok = nl.integrate(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
+    notes = []
+    if not ok:
+        t = t[:Y.shape[0]]
+        msg = (f"the integrator stopped at t = {t[-1]:.4g} s after {steps} steps (the motion diverged, "
+               "or --rtol/--atol are too tight for this duration); results end there")
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        notes.append(msg)
+    S = nl.series(Y, P)
+    modal = Y[:, 8:8 + m]
+    damper = Y[:, 8 + 2 * m + k] if v.damper is not None else None
+    return SimResult("nonlinear", t, Y[:, 4:7], S[:, 4], S[:, 3], Y[:, 7], modal, S[:, :3], damper, None,
+                     steps=int(steps), has_nutation=True, warnings=notes)
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] of a rotation matrix (body -> inertial)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
