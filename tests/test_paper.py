@@ -69,22 +69,40 @@ def test_example2_corrected_not_published_matches_exact(pointing, pointing_no_no
 def test_reproduce_table_rows():
     rep = reproduce()
     d = rep.to_dict()["rows"]
-    assert [r["paper"] for r in d] == [134.0, -0.002, 0.0055]
+    assert [r["paper"] for r in d] == [134.0, -0.002, 0.0055, 32.0, 0.012, 0.005]
     assert abs(d[0]["exact_vs_paper"]) < 0.03
-    for r in d[1:]:
+    assert abs(d[0]["simulated"] / d[0]["exact"] - 1) < 0.02          # Fig. 7 transient vs exact root
+    for r in d[1:3]:
         assert abs(r["published_formula"] - r["paper"]) < 0.0003
         assert abs(r["corrected_vs_exact"]) < 0.05
+    assert abs(d[3]["exact"] - 32.0) < 1.5                             # Fig. 9: "stable to 32 Hz"
+    for r in d[4:]:                                                    # Fig. 10: simulated vs exact root
+        assert abs(r["simulated"] / r["exact"] - 1) < 0.03
+    assert abs(d[5]["simulated"] - 0.005) < 1e-4
     text = rep.to_text()
     assert "134.0" in text and "-0.200" in text and "+0.550" in text
     assert rep.to_markdown().startswith("| quantity |")
 
 
+def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    for name in ("fig3", "fig6", "fig7", "fig9", "fig10"):
+        png = (tmp_path / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+        svg = (tmp_path / f"{name}.svg").read_text()
+        assert "<svg" in svg and f"Fig. {name[3:]}" in svg.replace("Fig.&#160;", "Fig. ")
+    assert not list(tmp_path.glob(".*"))                       # no temporary files left
+    import json
+    assert len(json.loads((tmp_path / "table.json").read_text())["rows"]) == 6
+
+
 def test_reproduce_command_is_fast(tmp_path):
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce", "--out", str(tmp_path)],
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce"],
                        capture_output=True, text=True, timeout=60)
     elapsed = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr
     assert "134.0" in p.stdout
-    assert (tmp_path / "table.md").read_text().count("\n") >= 4
     assert elapsed < 5.0, f"dualspin reproduce took {elapsed:.2f} s"

@@ -40,6 +40,12 @@ def dumps(obj) -> str:
     return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file, so no half-written file is left."""
     path = Path(path)
@@ -48,6 +54,7 @@ def write_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -104,6 +111,7 @@ class _CsvSink:
 
     def commit(self) -> None:
         self.f.close()
+        os.chmod(self.tmp, 0o666 & ~_umask())
         os.replace(self.tmp, self.path)
 
     def abort(self) -> None:
@@ -343,9 +351,18 @@ def cmd_reproduce(args) -> int:
 
     rep = reproduce()
     if args.out:
+        from . import plots
+
         out = Path(args.out)
         if out.exists() and not out.is_dir():
-            raise DualSpinError(f"--out {out}: exists and is not a directory")
+            raise DualSpinError(f"--out {out}: exists and is not a directory", "--out")
+        for name, fig in plots.paper_figures(rep).items():
+            for ext in ("png", "svg"):
+                part = out / f".{name}.part.{ext}"
+                out.mkdir(parents=True, exist_ok=True)
+                fig.savefig(part, dpi=120)
+                os.replace(part, out / f"{name}.{ext}")
+            plots.plt.close(fig)
         write_atomic(out / "table.md", rep.to_markdown())
         write_atomic(out / "table.json", dumps(rep.to_dict()) + "\n")
     print(dumps(rep.to_dict()) if args.json else rep.to_text())
@@ -380,7 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="the paper's examples: table of paper vs computed",
                        description="Reproduce every number the paper publishes: paper, published "
                                    "formula, corrected formula, exact root.")
-    r.add_argument("--out", metavar="DIR", help="also write table.md and table.json into DIR")
+    r.add_argument("--out", metavar="DIR", help="also write the figures (fig3, fig6, fig7, fig9, fig10 as "
+                                                 "PNG and SVG) and table.md, table.json into DIR")
     r.add_argument("--json", action="store_true", help="print the table as JSON")
     r.set_defaults(func=cmd_reproduce)
 

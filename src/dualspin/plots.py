@@ -153,3 +153,122 @@ def transient_figure(sim, title: str | None = None, analysis=None):
     if title:
         axes[0].set_title(title, fontsize=10)
     return fig
+
+
+# --- the paper's figures ------------------------------------------------------------------------
+
+def fig3_m_function(curves, operating_points=(), title="Fig. 3: active nutation damping vs loop gain and phase"):
+    """Fig. 3: |M(A-bar, phi)| against A-bar for several phases (``curves``: phase_deg -> (A_bar, M)),
+    the stabilising phase band shaded in the legend, design operating points marked
+    (``operating_points``: (label, A_bar, phase_deg, M))."""
+    fig, ax = plt.subplots(figsize=(7.5, 5), layout="constrained")
+    for phase, (a, m) in curves.items():
+        stable = 180 < phase % 360 < 360
+        ax.loglog(a, np.abs(m), ls="-" if stable else ":", label=f"phi = {phase:g} deg ({'damps' if stable else 'drives'})")
+    for label, a, phase, m in operating_points:
+        ax.plot([a], [abs(m)], "o", ms=8, mfc="none", mew=2, label=f"{label}: A = {a:.3g}, phi = {phase:.0f} deg")
+    ax.axvline(1.0, color="0.6", lw=0.7)
+    ax.set_xlabel(r"loop gain at the mode $\bar{A}$")
+    ax.set_ylabel(r"$|M(\bar{A}, \phi)|$  ($\tau \propto M$: lower is stronger damping)")
+    ax.set_title(title, fontsize=10)
+    ax.text(0.02, 0.02, r"damping iff $180° < \phi < 360°$ (solid); minimum at $\bar{A} = 1$, "
+            r"$|M| = 2|\cot(\phi/2)|$", transform=ax.transAxes, fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7.5, ncol=2)
+    return fig
+
+
+def fig6_tau_vs_spin(result, title="Fig. 6: closed-loop nutation time constant vs spin speed and Ixz^P"):
+    """Fig. 6 from a sweep over spin rate (first key) and Ixz^P (second): exact (solid) and
+    corrected closed form (dashed)."""
+    fig = sweep_figure(result, "nutation.tau_exact_s", title=title)
+    ax = fig.axes[0]
+    ax0, ax1 = result.axes[0], result.axes[1]
+    fx, _ = _axis_label(ax0)
+    cf = np.asarray(result.columns["nutation.tau_closed_form_s"]).reshape(-1, ax0.n)[: ax1.n]
+    for j, row in enumerate(cf):
+        ax.plot(ax0.values * fx, row, ls="--", lw=0.8, color=f"C{j}")
+    ax.plot([], [], "k--", lw=0.8, label="closed form (corrected)")
+    ax.legend(fontsize=8)
+    ax.set_ylabel(r"$\tau_{dcs}$ [s] (solid: exact root)")
+    return fig
+
+
+def fig9_damping_vs_frequency(results: dict, title="Fig. 9: closed-loop flexible-mode damping vs mode frequency",
+                              paper_boundary=32.0):
+    """Fig. 9: modal damping (exact root, closed form dashed) against mode frequency for each
+    sweep in ``results`` (label -> SweepResult), stability boundaries marked."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), layout="constrained")
+    for j, (label, r) in enumerate(results.items()):
+        x = r.axes[0].values
+        ax.plot(x, 100 * r.columns["flex_modes.0.damping_ratio_exact"], color=f"C{j}", label=f"{label} (exact)")
+        ax.plot(x, 100 * r.columns["flex_modes.0.damping_ratio_closed_form"], color=f"C{j}", ls="--", lw=0.8,
+                label=f"{label} (closed form)")
+        for b in r.boundaries:
+            if b["result"] == "flex_modes.0.damping_ratio_exact":
+                ax.axvline(b["crossing"], color=f"C{j}", ls=":", lw=1)
+                ax.annotate(f" {b['crossing']:.1f} Hz", (b["crossing"], 0.9), xycoords=("data", "axes fraction"),
+                            color=f"C{j}", fontsize=8)
+    if paper_boundary:
+        ax.axvline(paper_boundary, color="k", lw=0.8, alpha=0.5)
+        ax.annotate(f" paper: {paper_boundary:g} Hz", (paper_boundary, 0.8), xycoords=("data", "axes fraction"),
+                    fontsize=8)
+    ax.axhline(0, color="0.5", lw=0.6)
+    ax.set_xlabel("mode frequency [Hz]")
+    ax.set_ylabel("closed-loop modal damping ratio [%]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def fig7_nutation_transient(sim, tau_exact=None, title="Fig. 7: nutation transient response"):
+    """Fig. 7: the transverse rate of the nutation transient with its fitted envelope."""
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    ax.plot(sim.t, sim.omega[:, 0], lw=0.5, label=r"$\omega_x$")
+    f = sim.nutation_fit
+    if f is not None:
+        a0 = np.max(np.abs(sim.omega[:, 0]))
+        ax.plot(sim.t, a0 * np.exp(-sim.t / f.tau), "k--", lw=1, label=f"fitted envelope, tau = {f.tau:.4g} s")
+        ax.plot(sim.t, -a0 * np.exp(-sim.t / f.tau), "k--", lw=1)
+    if tau_exact:
+        ax.plot([], [], " ", label=f"exact root: tau = {tau_exact:.4g} s")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("transverse rate [rad/s]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def fig10_flex_transient(sims: dict, title="Fig. 10: flexible-mode transient response (zeta_s = 0.5 %)"):
+    """Fig. 10: modal coordinate transients (label -> SimResult), each with its fitted damping."""
+    fig, axes = plt.subplots(len(sims), 1, figsize=(7.5, 2.4 * len(sims) + 0.6), sharex=True, layout="constrained")
+    for ax, (label, s) in zip(np.atleast_1d(axes), sims.items()):
+        f = s.flex_fits[0]
+        ax.plot(s.t, s.modal[:, 0], lw=0.6, label=label + (f": damping {100 * f.damping_ratio:.3f} %" if f else ""))
+        ax.set_ylabel(r"q [$\sqrt{kg\,m^2}$]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    np.atleast_1d(axes)[0].set_title(title, fontsize=10)
+    return fig
+
+
+def paper_figures(rep) -> dict:
+    """Every paper figure of a :class:`dualspin.paper.Reproduction`: name -> matplotlib figure."""
+    f = rep.figures
+    out = {}
+    if "fig3" in f:
+        out["fig3"] = fig3_m_function(f["fig3"]["curves"], f["fig3"]["points"])
+    if "fig6" in f:
+        out["fig6"] = fig6_tau_vs_spin(f["fig6"])
+    if "fig7" in f:
+        out["fig7"] = fig7_nutation_transient(f["fig7"], rep.rows[0].exact)
+    if "fig9_paper_pointing" in f:
+        out["fig9"] = fig9_damping_vs_frequency({"with notch": f["fig9_paper_pointing"],
+                                                 "without notch": f["fig9_paper_pointing_no_notch"]})
+    if "fig10_coupled" in f:
+        out["fig10"] = fig10_flex_transient({"uncoupled, delta_f^2 = 0": f["fig10_uncoupled"],
+                                             "coupled, delta_f^2 = 4.55 slug ft^2": f["fig10_coupled"]})
+    return out
