@@ -335,6 +335,24 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from .config import load
+    from .progress import Progress
+    from .report import render_html
+    from .review import build_review
+
+    d = load(args.config)
+    out = Path(args.output)
+    if out.exists() and out.is_dir():
+        raise DualSpinError(f"{out} is a directory", "-o")
+    with Progress(10, "report", delay=0.0) as prog:
+        review = build_review(d, prog, simulate_model=args.model)
+        text = render_html(review, prog)
+    write_atomic(out, text)
+    print(f"wrote {out} ({len(text) / 1e6:.1f} MB, self-contained)")
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from .analysis import analyze
     from .config import load
@@ -434,6 +452,15 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--csv", metavar="F", help="write the time histories to F")
     sm.add_argument("--plot", metavar="F", help="draw the time histories (PNG/SVG/PDF)")
     sm.set_defaults(func=cmd_simulate)
+
+    rp = sub.add_parser("report", help="one self-contained HTML design report with plots",
+                        description="Write a self-contained HTML report: verdicts, tables, Figs. 3/6/9-style "
+                                    "plots, Bode/Nichols, root locus, time response, inputs.")
+    rp.add_argument("config", metavar="CONFIG")
+    rp.add_argument("-o", "--output", required=True, metavar="report.html")
+    rp.add_argument("--model", choices=["linear", "nonlinear"], default="linear",
+                    help="model for the time response (default linear)")
+    rp.set_defaults(func=cmd_report)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
                        description="Monte Carlo over dispersed config keys, reproducible with --seed.")

@@ -272,3 +272,89 @@ def paper_figures(rep) -> dict:
         out["fig10"] = fig10_flex_transient({"uncoupled, delta_f^2 = 0": f["fig10_uncoupled"],
                                              "coupled, delta_f^2 = 4.55 slug ft^2": f["fig10_coupled"]})
     return out
+
+
+# --- loop plots --------------------------------------------------------------------------------
+
+def _mode_label(name: str) -> str:
+    return "nutation" if name == "nutation" else name.replace("flex_modes.", "mode ")
+
+
+def bode_figure(resp, title="Despin loop H(jw) = G/(Izz s^2): Bode"):
+    """Bode plot of H (solid) and the full loop L with its dipoles (thin), phase in [0, 360) with
+    the damping band 180-360 deg shaded, the modes' frequencies and the margins marked."""
+    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
+    w = resp.w
+    am.semilogx(w, 20 * np.log10(np.abs(resp.H)), label="H (composite loop)")
+    if resp.L is not None:
+        am.semilogx(w, 20 * np.log10(np.abs(resp.L)), lw=0.6, alpha=0.7, label="L (with dipoles)")
+    ap.semilogx(w, np.mod(np.degrees(np.angle(resp.H)), 360), ".", ms=1.2, label="phase of H")
+    ap.axhspan(180, 360, color="tab:green", alpha=0.08, label="damping band 180-360 deg")
+    for k, (name, wm, Hm) in enumerate(resp.marks):
+        ph = math.degrees(np.angle(Hm)) % 360
+        for ax in (am, ap):
+            ax.axvline(wm, color=f"C{k + 2}", ls="--", lw=0.8)
+        am.annotate(f" {_mode_label(name)}\n {wm:.3g} rad/s", (wm, 0.05), xycoords=("data", "axes fraction"),
+                    fontsize=7, color=f"C{k + 2}")
+        ap.plot([wm], [ph], "o", color=f"C{k + 2}", label=f"{_mode_label(name)}: phi = {ph:.0f} deg")
+    m = resp.margins
+    if math.isfinite(m.crossover_rad_s):
+        am.axvline(m.crossover_rad_s, color="k", lw=0.6)
+        am.annotate(f" crossover {m.crossover_rad_s:.3g} rad/s\n PM {m.phase_margin_deg:.1f} deg, "
+                    f"GM {m.gain_margin_db:.1f} dB", (m.crossover_rad_s, 0.8), xycoords=("data", "axes fraction"),
+                    fontsize=7)
+    am.axhline(0, color="0.5", lw=0.6)
+    am.set_ylabel("magnitude [dB]")
+    ap.set_ylabel("phase [deg], mod 360")
+    ap.set_ylim(0, 360)
+    ap.set_yticks([0, 90, 180, 270, 360])
+    ap.set_xlabel("frequency [rad/s]")
+    for ax in (am, ap):
+        ax.grid(True, which="both", alpha=0.25)
+        ax.legend(fontsize=7, loc="upper right")
+    am.set_title(title, fontsize=10)
+    return fig
+
+
+def nichols_figure(resp, title="Despin loop H(jw): Nichols"):
+    """Nichols chart of H: phase (0-360 deg) against gain (dB), modes marked, damping band shaded."""
+    fig, ax = plt.subplots(figsize=(7, 5), layout="constrained")
+    ph = np.mod(np.degrees(np.angle(resp.H)), 360)
+    ax.plot(ph, 20 * np.log10(np.abs(resp.H)), ".", ms=1.2, label="H(jw)")
+    ax.axvspan(180, 360, color="tab:green", alpha=0.08, label="damping band 180-360 deg")
+    for k, (name, wm, Hm) in enumerate(resp.marks):
+        ax.plot([math.degrees(np.angle(Hm)) % 360], [20 * math.log10(abs(Hm))], "o", ms=8, color=f"C{k + 2}",
+                label=f"{_mode_label(name)} ({wm:.3g} rad/s)")
+    ax.plot([180], [0], "kx", ms=10, label="critical point (180 deg, 0 dB)")
+    ax.set_xlim(0, 360)
+    ax.set_xticks([0, 90, 180, 270, 360])
+    ax.set_xlabel("phase of H [deg], mod 360")
+    ax.set_ylabel("gain of H [dB]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def locus_figure(locus, title=None):
+    """Closed-loop roots of each mode in the s-plane as the parameter moves, nominal marked."""
+    modes = list(locus.roots)
+    fig, axes = plt.subplots(1, len(modes), figsize=(4.2 * len(modes) + 1.2, 4.2), layout="constrained",
+                             squeeze=False)
+    f, unit = _DISPLAY.get(locus.kind, (1.0, ""))
+    for ax, name in zip(axes[0], modes):
+        r = locus.roots[name]
+        sc = ax.scatter(r.real, r.imag, c=np.log10(locus.values / locus.nominal), cmap="viridis", s=9)
+        i = int(np.argmin(np.abs(locus.values - locus.nominal)))
+        ax.plot(r.real[i], r.imag[i], "r*", ms=12, label="nominal")
+        ax.axvline(0, color="k", lw=0.8)
+        ax.axvspan(0, max(r.real.max(), 0) * 1.1 + 1e-12, color="tab:red", alpha=0.07)
+        ax.set_xlabel("Re s [1/s]")
+        ax.set_ylabel("Im s [rad/s]")
+        ax.set_title(_mode_label(name), fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    cb = fig.colorbar(sc, ax=axes[0].tolist())
+    cb.set_label(f"log10({locus.key.split('.')[-1]} / nominal)")
+    fig.suptitle(title or f"Root locus of the closed-loop mode roots against {locus.key}", fontsize=10)
+    return fig

@@ -1,0 +1,74 @@
+"""Frequency responses and root loci for the design plots (results only; drawing is in plots).
+
+* :func:`loop_response`: H(j w) = G(j w)/(Izz^P (j w)^2), the paper's composite
+  loop, and the full loop L(j w) = G(j w) theta_z/T_z(j w) with every dipole,
+  on a logarithmic grid, with the frequencies of the nutation and flexible-mode
+  roots and the rigid-loop margins.
+* :func:`root_locus`: the exact closed-loop roots of every mode as one
+  parameter moves (vectorised exact solver of :mod:`dualspin.batch`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .batch import closed_forms, exact_roots, make_batch
+from .compensators import as_controller
+from .config import Design
+from .margins import Margins, rigid_loop_margins
+from .plant import plant_tf
+
+
+@dataclass
+class LoopResponse:
+    """H(j w) and L(j w) on ``w`` (rad/s); ``marks``: (label, rad/s, H at the mode's open-loop root)."""
+
+    w: np.ndarray
+    H: np.ndarray
+    L: np.ndarray
+    marks: list
+    margins: Margins
+
+
+def loop_response(design: Design, n: int = 4000) -> LoopResponse:
+    """The loop's frequency response with the modes marked (see module docstring)."""
+    v, c = design.vehicle, as_controller(design.controller)
+    freqs = ([abs(v.s_o)] if v.has_nutation else []) + [m.omega / math.sqrt(1 - rho)
+                                                       for m, rho in zip(v.flex_modes, v.rhos)]
+    corners = np.abs(np.concatenate([np.roots(c.den), np.roots(c.num)]))
+    corners = np.concatenate([corners[corners > 0], freqs])
+    lo, hi = corners.min() / 30, corners.max() * 30
+    w = np.logspace(math.log10(lo), math.log10(hi), n)
+    s = 1j * w
+    H = c(s) / (v.Izz_payload * s * s)
+    P = plant_tf(v, passive=False)
+    L = c(s) * np.polyval(P.num[0][0], s) / np.polyval(P.den[0][0], s)
+    b = make_batch(design, n=1)
+    marks = [(m.name, float(m.s_o.imag[0]), complex(m.H[0])) for m in closed_forms(b)]
+    return LoopResponse(w, H, L, marks, rigid_loop_margins(v.Izz_payload, c))
+
+
+@dataclass
+class RootLocus:
+    """Exact closed-loop roots of each mode (name -> complex array) against ``values`` of ``key``."""
+
+    key: str
+    kind: str
+    values: np.ndarray
+    roots: dict
+    nominal: float
+
+
+def root_locus(design: Design, key: str = "controller.gain", factors=(0.1, 10.0), n: int = 81) -> RootLocus:
+    """Roots of every mode as ``key`` goes from factors[0] to factors[1] times its nominal value."""
+    from .batch import design_parameters, parameter_kind
+
+    kind = parameter_kind(design, key)
+    nominal = design_parameters(design)[key]
+    values = nominal * np.geomspace(factors[0], factors[1], n) if nominal else np.linspace(0, 1, n)
+    b = make_batch(design, {key: values})
+    roots = {r.name: r.root for r in exact_roots(b)}
+    return RootLocus(key, kind, values, roots, nominal)

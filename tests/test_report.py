@@ -1,0 +1,83 @@
+"""`dualspin report`: a self-contained HTML page, checked in headless Chromium."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dualspin import analyze, load_example
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "r.html"
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", "examples/paper_despin.toml", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert p.returncode == 0, p.stderr
+    assert "report:" in p.stderr            # progress on stderr
+    return out
+
+
+def test_report_is_self_contained(report):
+    text = report.read_text()
+    assert text.startswith("<!DOCTYPE html>")
+    # no network access needed: no external URLs in src/href
+    assert not re.search(r"(src|href)=[\"']?(https?:|//)", text)
+    imgs = re.findall(r"<img [^>]*src=\"data:image/png;base64,", text)
+    assert len(imgs) >= 6
+    n = analyze(*(lambda d: (d.vehicle, d.controller))(load_example("paper_despin"))).nutation.to_dict()
+    assert f"{n['tau_exact_s']:.5g} s" in text and "STABLE" in text
+    assert "Inputs as loaded" in text and "0.6 ft*lbf/deg" in text
+
+
+def test_report_bad_input_is_one_line(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", str(tmp_path / "missing.toml"), "-o",
+                        str(tmp_path / "r.html")], capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_report_renders_in_headless_chromium(report, tmp_path):
+    import os
+    if not (CHROMIUM and CHROMEDRIVER):
+        if os.environ.get("CI"):
+            pytest.fail("chromium and chromedriver must be installed in CI (.ci/run installs them)")
+        pytest.skip("needs Debian chromium and chromium-driver (.ci/run installs them)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+              "--disable-component-update", "--no-first-run", "--disable-sync", "--window-size=1280,1000",
+              f"--user-data-dir={tmp_path / 'profile'}"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    try:
+        driver.get(report.as_uri())
+        state = driver.execute_script(
+            "return Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight]);")
+        assert len(state) >= 6
+        assert all(c and w > 100 and h > 100 for c, w, h in state), state
+        errors = [e for e in driver.get_log("browser") if e["level"] in ("SEVERE", "ERROR")]
+        assert not errors, errors
+        body = driver.find_element("tag name", "body").text
+        assert "131.02 s" in body and "220.4 deg" in body and "STABLE" in body
+        width = driver.execute_script("return document.documentElement.scrollWidth;")
+        assert width <= 1280                              # readable at 1280 px: no horizontal scrolling
+        height = driver.execute_script("return document.documentElement.scrollHeight;")
+        driver.set_window_size(1280, min(height, 16000))
+        shot = tmp_path / "report.png"
+        assert driver.save_screenshot(str(shot))
+        assert shot.stat().st_size > 50_000
+    finally:
+        driver.quit()
