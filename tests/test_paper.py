@@ -85,9 +85,11 @@ def test_reproduce_table_rows():
 
 
 def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
+    t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
+    assert time.perf_counter() - t0 < 30.0
     for name in ("fig3", "fig6", "fig7", "fig9", "fig10"):
         png = (tmp_path / f"{name}.png").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

@@ -38,10 +38,12 @@ def test_report_is_self_contained(report):
     assert "Inputs as loaded" in text and "0.6 ft*lbf/deg" in text
 
 
-def test_report_bad_input_is_one_line(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", str(tmp_path / "missing.toml"), "-o",
-                        str(tmp_path / "r.html")], capture_output=True, text=True)
-    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+@pytest.mark.parametrize("args", [["missing.toml"], ["paper_despin", "--locus", "vehicle.bogus"]])
+def test_report_bad_input_is_one_line(tmp_path, args):
+    args = [str(tmp_path / a) if a.endswith(".toml") else a for a in args]
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", *args, "-o", str(tmp_path / "r.html")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "r.html").exists()
 
 

@@ -341,12 +341,15 @@ def cmd_report(args) -> int:
     from .report import render_html
     from .review import build_review
 
+    from .batch import parameter_kind
+
     d = load(args.config)
+    parameter_kind(d, args.locus)          # a bad --locus fails before any work
     out = Path(args.output)
     if out.exists() and out.is_dir():
         raise DualSpinError(f"{out} is a directory", "-o")
     with Progress(10, "report", delay=0.0) as prog:
-        review = build_review(d, prog, simulate_model=args.model)
+        review = build_review(d, prog, simulate_model=args.model, locus_key=args.locus)
         text = render_html(review, prog)
     write_atomic(out, text)
     print(f"wrote {out} ({len(text) / 1e6:.1f} MB, self-contained)")
@@ -460,6 +463,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("-o", "--output", required=True, metavar="report.html")
     rp.add_argument("--model", choices=["linear", "nonlinear"], default="linear",
                     help="model for the time response (default linear)")
+    rp.add_argument("--locus", default="controller.gain", metavar="KEY",
+                    help="parameter of the root locus, 0.1x to 10x nominal (default controller.gain; e.g. "
+                         "vehicle.spin_rate, vehicle.Ixz_payload)")
     rp.set_defaults(func=cmd_report)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",

@@ -169,7 +169,7 @@ def reproduce() -> Reproduction:
     return Reproduction(rows, figs)
 
 
-FIG3_PHASES = (190.0, 200.0, 220.0, 240.0, 270.0, 300.0, 330.0, 160.0)
+FIG3_PHASES = (190.0, 220.0, 250.0, 270.0, 300.0, 330.0, 90.0, 160.0)
 
 
 def fig3_data(rows=None) -> dict:

@@ -158,23 +158,29 @@ def transient_figure(sim, title: str | None = None, analysis=None):
 # --- the paper's figures ------------------------------------------------------------------------
 
 def fig3_m_function(curves, operating_points=(), title="Fig. 3: active nutation damping vs loop gain and phase"):
-    """Fig. 3: |M(A-bar, phi)| against A-bar for several phases (``curves``: phase_deg -> (A_bar, M)),
-    the stabilising phase band shaded in the legend, design operating points marked
-    (``operating_points``: (label, A_bar, phase_deg, M))."""
-    fig, ax = plt.subplots(figsize=(7.5, 5), layout="constrained")
+    """Fig. 3: M(A-bar, phi) (signed; tau is proportional to -M) against A-bar for several phases
+    (``curves``: phase_deg -> (A_bar, M)); the stable region M < 0 (phi in the third or fourth
+    quadrant) shaded; design operating points (``operating_points``: (label, A_bar, phase_deg, M))."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.2), layout="constrained")
     for phase, (a, m) in curves.items():
         stable = 180 < phase % 360 < 360
-        ax.loglog(a, np.abs(m), ls="-" if stable else ":", label=f"phi = {phase:g} deg ({'damps' if stable else 'drives'})")
+        ax.plot(a, m, ls="-" if stable else ":", label=f"phi = {phase:g} deg ({'damps' if stable else 'drives'})")
     for label, a, phase, m in operating_points:
-        ax.plot([a], [abs(m)], "o", ms=8, mfc="none", mew=2, label=f"{label}: A = {a:.3g}, phi = {phase:.0f} deg")
+        ax.plot([a], [m], "o", ms=9, mfc="none", mew=2, label=f"{label}: A = {a:.3g}, phi = {phase:.0f} deg")
+    ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=0.1)
+    lo, hi = ax.get_ylim()
+    ax.axhspan(min(lo, -1e3), 0, color="tab:green", alpha=0.08)
+    ax.set_ylim(lo, hi)
+    ax.text(0.99, 0.03, "stable region: M < 0, 180 deg < phi < 360 deg (tau > 0)", transform=ax.transAxes,
+            ha="right", fontsize=8, color="darkgreen")
     ax.axvline(1.0, color="0.6", lw=0.7)
-    ax.set_xlabel(r"loop gain at the mode $\bar{A}$")
-    ax.set_ylabel(r"$|M(\bar{A}, \phi)|$  ($\tau \propto M$: lower is stronger damping)")
+    ax.axhline(0.0, color="0.3", lw=0.7)
+    ax.set_xlabel(r"loop gain at the mode $\bar{A} = A/(1-r)$ [-]")
+    ax.set_ylabel(r"$M(\bar{A}, \phi)$ [-]  ($\tau = -2\sqrt{1-r}\,M/(r\,\omega_n)$)")
     ax.set_title(title, fontsize=10)
-    ax.text(0.02, 0.02, r"damping iff $180° < \phi < 360°$ (solid); minimum at $\bar{A} = 1$, "
-            r"$|M| = 2|\cot(\phi/2)|$", transform=ax.transAxes, fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7.5, ncol=2)
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
     return fig
 
 

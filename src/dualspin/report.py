@@ -171,8 +171,8 @@ def render_html(review, progress=None) -> str:
     parts.append(_figure(plots.nichols_figure(review.response), "Nichols chart of H(jw): each mode's point must lie "
                          "in the shaded band for the coupling to damp.", "Nichols chart"))
     step()
-    parts.append(_figure(plots.locus_figure(review.locus), "Exact closed-loop roots of each mode as the loop gain "
-                         "goes from 0.1 to 10 times nominal (star: nominal).", "Root locus"))
+    parts.append(_figure(plots.locus_figure(review.locus), f"Exact closed-loop roots of each mode as "
+                         f"{review.locus.key} goes from 0.1 to 10 times nominal (star: nominal).", "Root locus"))
     for key, sw in review.sweeps.items():
         if key == "spin":
             fig = plots.sweep_figure(sw, "nutation.tau_exact_s", title="Nutation time constant vs spin rate (Fig. 6)")

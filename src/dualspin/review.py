@@ -77,8 +77,10 @@ class Review:
     verdicts: list = field(default_factory=list)
 
 
-def build_review(design: Design, progress=None, simulate_model: str = "linear") -> Review:
-    """Compute every section of the report for ``design``."""
+def build_review(design: Design, progress=None, simulate_model: str = "linear",
+                 locus_key: str = "controller.gain") -> Review:
+    """Compute every section of the report for ``design`` (root locus against ``locus_key``,
+    0.1 to 10 times its nominal value)."""
     from . import sweep as sw
     from .simulate import SimOptions, simulate
 
@@ -87,7 +89,7 @@ def build_review(design: Design, progress=None, simulate_model: str = "linear") 
     step()
     resp = loop_response(design)
     step()
-    locus = root_locus(design, "controller.gain")
+    locus = root_locus(design, locus_key)
     step()
     ad = a.to_dict()
     amps = np.logspace(-2, 2, 400)
