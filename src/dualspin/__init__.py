@@ -18,7 +18,13 @@ Quick use::
 from .analysis import Analysis, FlexModeResult, LoopResult, NutationResult, analyze
 from .compensators import Controller, Stage
 from .config import Design, design_from_dict, load, load_example
-from .errors import ConfigError, ConfigFileError, ControllerError, DualSpinError, ModelError
+from .errors import (
+    ConfigError,
+    ConfigFileError,
+    ControllerError,
+    DualSpinError,
+    ModelError,
+)
 from .interaction import (
     damping_ratio,
     gyrostat_stable,

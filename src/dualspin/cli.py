@@ -6,6 +6,7 @@ Bad input exits with status 2 and one line on stderr naming the key; no tracebac
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -64,11 +65,18 @@ def write_atomic(path: Path, text: str) -> None:
 MAX_IN_MEMORY = 2_000_000
 
 
+@contextlib.contextmanager
 def _client(args):
+    """The Dask client of ``--dask`` (None without it), closed on exit."""
     if not getattr(args, "dask", None):
-        return None
-    from .distributed import connect
-    return connect(args.dask)
+        yield None
+        return
+    from .distributed import close, connect
+    client = connect(args.dask)
+    try:
+        yield client
+    finally:
+        close(client)
 
 
 def _positive_int(name):
@@ -134,8 +142,8 @@ def cmd_sweep(args) -> int:
 
     from . import sweep as sw
     from .config import load
-    from .units import si_unit
     from .progress import Progress
+    from .units import si_unit
 
     d = load(args.config)
     axes = [sw.parse_vary(d, v) for v in args.vary]
@@ -152,13 +160,12 @@ def cmd_sweep(args) -> int:
             names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
             if args.y not in names:
                 raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(names)}", "--y")
-    client = _client(args)
     sink = _CsvSink(args.csv) if args.csv else None
     bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
     t0 = time.perf_counter()
     result, part = None, None
     try:
-        with Progress(total, "sweep") as prog:
+        with _client(args) as client, Progress(total, "sweep") as prog:
             for i0, values, cols in sw.run(d, axes, args.exact, chunk=args.chunk, workers=args.workers,
                                            client=client, progress=prog):
                 bf.feed(i0, cols)
@@ -188,10 +195,6 @@ def cmd_sweep(args) -> int:
         if part is not None:
             part.unlink(missing_ok=True)
         raise
-    finally:
-        if client is not None:
-            from .distributed import close
-            close(client)
     if args.json:
         print(dumps(result.to_dict()))
         return 0
@@ -228,20 +231,14 @@ def cmd_montecarlo(args) -> int:
     from . import montecarlo as mc
     from .batch import parameter_kind
     from .config import load
-    from .units import si_unit
     from .progress import Progress
+    from .units import si_unit
 
     d = load(args.config)
     disps = [mc.parse_disperse(d, x) for x in args.disperse]
-    client = _client(args)
-    try:
-        with Progress(args.samples, "montecarlo") as prog:
-            r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
-                       workers=args.workers, client=client, progress=prog)
-    finally:
-        if client is not None:
-            from .distributed import close
-            close(client)
+    with _client(args) as client, Progress(args.samples, "montecarlo") as prog:
+        r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
+                   workers=args.workers, client=client, progress=prog)
     if args.json:
         print(dumps(r.to_dict()))
         return 0
@@ -336,12 +333,11 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .batch import parameter_kind
     from .config import load
     from .progress import Progress
     from .report import render_html
     from .review import build_review
-
-    from .batch import parameter_kind
 
     d = load(args.config)
     parameter_kind(d, args.locus)          # a bad --locus fails before any work

@@ -9,9 +9,9 @@ implementation shows").
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
-from dataclasses import dataclass, field
 
 from .analysis import analyze
 from .config import design_from_dict, load_example, set_path

@@ -220,11 +220,7 @@ def fig9_damping_vs_frequency(results: dict, title="Fig. 9: closed-loop flexible
         ax.annotate(f" paper: {paper_boundary:g} Hz", (paper_boundary, 0.8), xycoords=("data", "axes fraction"),
                     fontsize=8)
     ax.axhline(0, color="0.5", lw=0.6)
-    ax.set_xlabel("mode frequency [Hz]")
-    ax.set_ylabel("closed-loop modal damping ratio [%]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    _finish(ax, "mode frequency [Hz]", "closed-loop modal damping ratio [%]", title)
     return fig
 
 
@@ -239,11 +235,7 @@ def fig7_nutation_transient(sim, tau_exact=None, title="Fig. 7: nutation transie
         ax.plot(sim.t, -a0 * np.exp(-sim.t / f.tau), "k--", lw=1)
     if tau_exact:
         ax.plot([], [], " ", label=f"exact root: tau = {tau_exact:.4g} s")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("transverse rate [rad/s]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    _finish(ax, "time [s]", "transverse rate [rad/s]", title)
     return fig
 
 
@@ -281,6 +273,16 @@ def paper_figures(rep) -> dict:
 
 
 # --- loop plots --------------------------------------------------------------------------------
+
+def _finish(ax, xlabel: str, ylabel: str, title: str | None, legend_size: float = 8) -> None:
+    """Axis labels (with units), title, grid and legend: what every figure carries."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=legend_size)
+
 
 def _mode_label(name: str) -> str:
     return "nutation" if name == "nutation" else name.replace("flex_modes.", "mode ")
@@ -334,11 +336,7 @@ def nichols_figure(resp, title="Despin loop H(jw): Nichols"):
     ax.plot([180], [0], "kx", ms=10, label="critical point (180 deg, 0 dB)")
     ax.set_xlim(0, 360)
     ax.set_xticks([0, 90, 180, 270, 360])
-    ax.set_xlabel("phase of H [deg], mod 360")
-    ax.set_ylabel("gain of H [dB]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    _finish(ax, "phase of H [deg], mod 360", "gain of H [dB]", title, legend_size=7)
     return fig
 
 
