@@ -352,6 +352,95 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _tune_table(d, r) -> str:
+    """Before and after, side by side."""
+    from .design import _format_like
+    from .config import get_path
+
+    rows = [("", "before", "after")]
+    for f, a, b in zip(r.free, r.x0, r.x):
+        try:
+            orig = get_path(d.raw, f.key)
+        except DualSpinError:
+            orig = None
+        rows.append((f.key, str(_format_like(orig, a, f.kind)), str(_format_like(orig, b, f.kind))))
+    label = {"nutation": "nutation tau_net (exact, worst case) [s]",
+             "flex": "smallest flexible-mode damping (exact) [%]",
+             "all": "smallest damping ratio, all modes (exact) [%]"}[r.objective]
+    conv = (lambda o: f"{-1 / o:.5g}" if o < 0 else "unstable") if r.objective == "nutation" else \
+        (lambda o: f"{-100 * o:.4g}")
+    rows.append((label, conv(float(r.before.objective[0])), conv(float(r.after.objective[0]))))
+    for k, unit in (("phase_margin", "deg"), ("gain_margin", "dB"), ("crossover", "rad/s"),
+                    ("stable_band_worst_damping", "%")):
+        if k in r.after.metrics:
+            s = 100 if unit == "%" else 1
+            rows.append((f"{k} [{unit}]", f"{s * float(r.before.metrics[k][0]):.4g}", f"{s * float(r.after.metrics[k][0]):.4g}"))
+    rows.append(("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no"))
+    w = [max(len(x[i]) for x in rows) for i in range(3)]
+    return "\n".join(f"  {a.ljust(w[0])}  {b.rjust(w[1])}  {c.rjust(w[2])}" for a, b, c in rows)
+
+
+def cmd_tune(args) -> int:
+    import time
+
+    from .config import load, to_toml
+    from .design import parse_constraint, parse_free, tune
+    from .progress import Progress
+
+    d = load(args.config)
+    free = [parse_free(d, f) for f in args.free]
+    cons = [parse_constraint(c) for c in args.constraint or []]
+    t0 = time.perf_counter()
+    with Progress(args.maxiter, "tune (global search)") as prog:
+        r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog)
+    print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
+          f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
+    print(_tune_table(d, r))
+    if not r.feasible:
+        why = "; ".join(r.failed_constraints())
+        raise DualSpinError(f"no design meets the constraints; best found above: {why}", "--constraint")
+    if args.output:
+        write_atomic(Path(args.output), f"# tuned by dualspin tune from {d.source}\n" + to_toml(r.raw))
+        print(f"  wrote {args.output}")
+    return 0
+
+
+def cmd_notch(args) -> int:
+    from .config import load, to_toml
+    from .units import cli_quantity
+    from .design import design_notch, parse_constraint, stable_bands
+    from .progress import Progress
+
+    d = load(args.config)
+    parts = args.band.split(":")
+    if len(parts) != 2:
+        raise DualSpinError(f"--band {args.band!r}: expected LO:HI, e.g. 10Hz:30Hz", "--band")
+    lo, hi = (cli_quantity(x.strip(), "--band", "frequency") for x in parts)
+    cons = [parse_constraint(c) for c in args.constraint or []]
+    if not 0 <= args.mode < len(d.vehicle.flex_modes):
+        raise DualSpinError(f"no flexible mode {args.mode}; the configuration has {len(d.vehicle.flex_modes)}",
+                            "--mode")
+    f_lo, f_hi = min(lo / 3, 1.0), max(3 * hi, 100.0)
+    before = stable_bands(d, args.mode, f_lo, f_hi)
+    with Progress(40, "notch (global search)") as prog:
+        tuned, r = design_notch(d, args.mode, (lo, hi), cons, seed=args.seed, progress=prog)
+    after = stable_bands(tuned, args.mode, f_lo, f_hi)
+    fmt = lambda bands: ", ".join(f"{a:.3g}-{b:.3g} Hz" for a, b in bands) or "none"  # noqa: E731
+    stage = tuned.raw["controller"]["stages"][-1]
+    print(f"{d.name}: notch for mode {args.mode} over {lo:g}-{hi:g} Hz")
+    print(f"  biquad stage: omega_num {stage['omega_num']}, zeta_num {stage['zeta_num']}, "
+          f"omega_den {stage['omega_den']}, zeta_den {stage['zeta_den']}")
+    print(_tune_table(d, r))
+    print(f"  mode {args.mode} stable for frequencies: before {fmt(before)}; after {fmt(after)}")
+    if not r.feasible:
+        raise DualSpinError("no notch meets the constraints; best found above: " + "; ".join(r.failed_constraints()),
+                            "--band")
+    if args.output:
+        write_atomic(Path(args.output), f"# notch designed by dualspin notch from {d.source}\n" + to_toml(tuned.raw))
+        print(f"  wrote {args.output}")
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from .analysis import analyze
     from .config import load
@@ -463,6 +552,32 @@ def build_parser() -> argparse.ArgumentParser:
                     help="parameter of the root locus, 0.1x to 10x nominal (default controller.gain; e.g. "
                          "vehicle.spin_rate, vehicle.Ixz_payload)")
     rp.set_defaults(func=cmd_report)
+
+    tu = sub.add_parser("tune", help="automatic loop tuning (global then local search, exact roots)",
+                        description="Tune free config keys for an objective under loop constraints.")
+    tu.add_argument("config", metavar="CONFIG")
+    tu.add_argument("--free", action="append", required=True, metavar="KEY=LO:HI",
+                    help="a free key and its range with units (a bare gain range is in the file's unit)")
+    tu.add_argument("--objective", choices=["nutation", "flex", "all"], default="nutation")
+    tu.add_argument("--constraint", action="append", metavar="C",
+                    help="phase_margin>=30deg, gain_margin>=6dB, crossover<=2rad/s, stable_band=10Hz:40Hz, "
+                         "spin_rate=60rpm:80rpm (repeatable)")
+    tu.add_argument("-o", "--output", metavar="tuned.toml", help="write the tuned configuration")
+    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("--maxiter", type=_positive_int("--maxiter"), default=60, help="global-search generations")
+    tu.set_defaults(func=cmd_tune)
+
+    no = sub.add_parser("notch", help="design a biquad stage that damps one mode over a frequency band",
+                        description="Add a biquad stage tuned so the mode is damped for every frequency in the "
+                                    "band while keeping the rigid-body margins.")
+    no.add_argument("config", metavar="CONFIG")
+    no.add_argument("--mode", type=int, default=0, metavar="I", help="flexible mode index (default 0)")
+    no.add_argument("--band", required=True, metavar="LO:HI", help="mode frequency band, e.g. 10Hz:30Hz")
+    no.add_argument("--constraint", action="append", metavar="C",
+                    help="loop constraints (default phase_margin>=30deg and gain_margin>=6dB)")
+    no.add_argument("-o", "--output", metavar="F", help="write the configuration with the notch")
+    no.add_argument("--seed", type=int, default=0)
+    no.set_defaults(func=cmd_notch)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
                        description="Monte Carlo over dispersed config keys, reproducible with --seed.")

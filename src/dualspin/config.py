@@ -254,3 +254,39 @@ def set_path(d: dict, path: str, value) -> dict:
         raise ConfigError("no such key in the configuration", path)
     cur[last] = value
     return out
+
+
+def _toml_value(v) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise ConfigError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(d: dict) -> str:
+    """A configuration table as TOML text that :func:`load` reads back (the subset dualspin uses)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or
+             (isinstance(v, list) and not all(isinstance(x, dict) for x in v))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"]
+            for kk, vv in v.items():
+                if isinstance(vv, list) and vv and all(isinstance(x, dict) for x in vv):
+                    lines.append(f"{kk} = [")
+                    lines += [f"  {_toml_value(x)}," for x in vv]
+                    lines.append("]")
+                else:
+                    lines.append(f"{kk} = {_toml_value(vv)}")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for x in v:
+                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in x.items()]
+    return "\n".join(lines) + "\n"

@@ -83,3 +83,53 @@ def rigid_loop_margins(Izz_payload: float, controller) -> Margins:
     return Margins(gm, p, wp, wg,
                    float(up.min()) if up.size else math.inf,
                    float(lo.max()) if lo.size else -math.inf)
+
+
+def batch_margins(num: list, den: list, delay, Izz, n: int = 3000, w_range=(1e-4, 1e4)):
+    """Vectorised margins of H = G/(Izz s^2) for N designs (coefficient lists of (N,) arrays):
+    (gain margin dB closest to 0, phase margin deg smallest in magnitude, gain crossover rad/s),
+    each (N,), found on a logarithmic grid with linear interpolation between grid points
+    (relative frequency error about 3e-3 / n); the conventions of :func:`rigid_loop_margins`."""
+    w = np.logspace(math.log10(w_range[0]), math.log10(w_range[1]), n)
+    s = 1j * w[None, :]
+    col = lambda c: np.asarray(c, float).reshape(-1, 1) if np.ndim(c) else c  # noqa: E731
+    G = _horner([col(c) for c in num], s) / _horner([col(c) for c in den], s)
+    if np.any(delay):
+        G = G * np.exp(-s * col(delay))
+    H = G / (col(Izz) * s * s)
+    N = H.shape[0]
+    lg = np.log(np.abs(H))
+    pm = np.full(N, np.inf)
+    wc = np.full(N, np.nan)
+    cross = np.sign(lg[:, :-1]) * np.sign(lg[:, 1:]) < 0
+    ii, jj = np.nonzero(cross)
+    if ii.size:
+        f = lg[ii, jj] / (lg[ii, jj] - lg[ii, jj + 1])
+        wk = w[jj] * (w[jj + 1] / w[jj]) ** f
+        Hk = H[ii, jj] + f * (H[ii, jj + 1] - H[ii, jj])
+        pmk = np.remainder(np.degrees(np.angle(Hk)), 360.0) - 180.0
+        order = np.lexsort((np.abs(pmk), ii))
+        first = np.unique(ii[order], return_index=True)[1]
+        pm[ii[order][first]] = pmk[order][first]
+        wc[ii[order][first]] = wk[order][first]
+    gm = np.full(N, np.inf)
+    im = H.imag
+    cross = (np.sign(im[:, :-1]) * np.sign(im[:, 1:]) < 0)
+    ii, jj = np.nonzero(cross)
+    if ii.size:
+        f = im[ii, jj] / (im[ii, jj] - im[ii, jj + 1])
+        re = H.real[ii, jj] + f * (H.real[ii, jj + 1] - H.real[ii, jj])
+        neg = re < 0
+        ii, re = ii[neg], re[neg]
+        gmk = -20 * np.log10(np.abs(re))
+        order = np.lexsort((np.abs(gmk), ii))
+        first = np.unique(ii[order], return_index=True)[1]
+        gm[ii[order][first]] = gmk[order][first]
+    return gm, pm, wc
+
+
+def _horner(coefs, s):
+    p = coefs[0] + 0 * s
+    for c in coefs[1:]:
+        p = p * s + c
+    return p
