@@ -7,7 +7,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dualspin import DualSpinVehicle, FlexMode, PassiveDamping, eq6_tf, eq7_tf, eq8_tf, eq24_tf, plant_tf, state_space
+from dualspin import (
+    DualSpinVehicle,
+    FlexMode,
+    PassiveDamping,
+    eq6_tf,
+    eq7_tf,
+    eq8_tf,
+    eq24_tf,
+    plant_tf,
+    state_space,
+)
 from dualspin.plant import state_names
 
 from .conftest import SLUG_FT2, example1_vehicle

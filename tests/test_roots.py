@@ -9,7 +9,14 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from dualspin import Controller, DualSpinVehicle, FlexMode, analyze, closed_loop_eigenvalues, mode_roots
+from dualspin import (
+    Controller,
+    DualSpinVehicle,
+    FlexMode,
+    analyze,
+    closed_loop_eigenvalues,
+    mode_roots,
+)
 from dualspin import interaction as ix
 from dualspin.analysis import composite_loop
 from dualspin.roots import CharacteristicFunction
@@ -179,6 +186,7 @@ def test_flex_mode_roots_are_eigenvalues(freq, delta2, zeta):
 
 def _control_margins(v, c):
     import control
+
     from dualspin.margins import rigid_loop_tf
     gm, pm, _, wpc, wgc, _ = control.stability_margins(rigid_loop_tf(v.Izz_payload, c))
     return 20 * math.log10(gm), pm, wgc, wpc

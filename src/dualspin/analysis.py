@@ -42,6 +42,9 @@ MODELS = {
     "tau_exact_eq24_s": "exact root, the paper's Eq. 24 product-of-dipoles plant",
     "loop": "margins of the rigid-body loop H(s) = G(s)/(Izz_payload s^2); "
             "closed_loop_stable from every root of the coupled closed loop",
+    "sampled": "with controller.sample_time: exact z-domain roots of the Tustin controller with the plant "
+               "discretised exactly under the zero-order hold (s = ln z / T), and the sampled closed form; "
+               "the other sections are then the continuous-controller equivalent",
 }
 
 
@@ -242,6 +245,7 @@ class Analysis:
     flex_modes: list[FlexModeResult]
     loop: LoopResult
     name: str = ""
+    sampled: dict | None = None       # z-domain results of a sampled-data controller (dualspin.sampled)
 
     def to_dict(self) -> dict:
         return {
@@ -249,6 +253,7 @@ class Analysis:
             "nutation": self.nutation.to_dict() if self.nutation else None,
             "flex_modes": [f.to_dict() for f in self.flex_modes],
             "loop": self.loop.to_dict(),
+            "sampled": self.sampled,
             "models": MODELS,
         }
 
@@ -275,4 +280,8 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
     flex = [FlexModeResult(m.frequency, m.zeta, cfs[k + i], exact[k + i], exact24[k + i])
             for i, m in enumerate(v.flex_modes)]
     loop = LoopResult(eig, rigid_loop_margins(v.Izz_payload, c))
-    return Analysis(v, c, nut, flex, loop, name)
+    sampled = None
+    if c.sampling is not None:
+        from .sampled import analyze_sampled
+        sampled = analyze_sampled(v, c, [m.tau for m in exact])
+    return Analysis(v, c, nut, flex, loop, name, sampled)

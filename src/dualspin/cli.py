@@ -354,8 +354,8 @@ def cmd_report(args) -> int:
 
 def _tune_table(d, r) -> str:
     """Before and after, side by side."""
-    from .design import _format_like
     from .config import get_path
+    from .design import _format_like
 
     rows = [("", "before", "after")]
     for f, a, b in zip(r.free, r.x0, r.x):
@@ -407,9 +407,9 @@ def cmd_tune(args) -> int:
 
 def cmd_notch(args) -> int:
     from .config import load, to_toml
-    from .units import cli_quantity
     from .design import design_notch, parse_constraint, stable_bands
     from .progress import Progress
+    from .units import cli_quantity
 
     d = load(args.config)
     parts = args.band.split(":")

@@ -157,6 +157,7 @@ class Controller:
     delay: float = 0.0
     gain: float | None = None
     stages: tuple[Stage, ...] = ()
+    sampling: "Sampling | None" = None      # a sampled-data (digital) controller, see dualspin.sampled
 
     def __post_init__(self):
         num = np.trim_zeros(np.atleast_1d(np.asarray(self.num, float)), "f")
@@ -173,7 +174,7 @@ class Controller:
         object.__setattr__(self, "den", den / den[0])
 
     @classmethod
-    def from_stages(cls, gain: float, stages=()) -> "Controller":
+    def from_stages(cls, gain: float, stages=(), sampling: "Sampling | None" = None) -> "Controller":
         """Compose ``gain`` (N m/rad) and stages in series (config ``[controller]``)."""
         if not (math.isfinite(gain) and gain != 0):
             raise ControllerError(f"gain must be non-zero and finite, got {gain!r}", "controller.gain")
@@ -186,7 +187,7 @@ class Controller:
             else:
                 n, d = stage_polynomials(st.type, st.params, f"controller.stages.{i}")
                 num, den = np.polymul(num, n), np.polymul(den, d)
-        return cls(num, den, delay, float(gain), stages)
+        return cls(num, den, delay, float(gain), stages, sampling)
 
     @classmethod
     def from_system(cls, sys, delay: float = 0.0) -> "Controller":
@@ -228,6 +229,27 @@ class Controller:
         while k < d.size and d[d.size - 1 - k] == 0:
             k += 1
         return k
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """A digital controller: the compensator discretised (Tustin, optionally prewarped at
+    ``prewarp`` rad/s) at ``sample_time`` s, driving a zero-order hold after ``compute_delay`` s."""
+
+    sample_time: float
+    compute_delay: float = 0.0
+    prewarp: float | None = None
+
+    def __post_init__(self):
+        T = self.sample_time
+        if not (T > 0 and math.isfinite(T)):
+            raise ControllerError(f"must be positive, got {T!r} s", "controller.sample_time")
+        if not (0 <= self.compute_delay <= T):
+            raise ControllerError(f"must be in [0, sample_time = {T:g} s], got {self.compute_delay!r} s",
+                                  "controller.compute_delay")
+        if self.prewarp is not None and not (0 < self.prewarp < math.pi / T):
+            raise ControllerError(f"must be positive and below the Nyquist rate pi/T = {math.pi / T:.4g} rad/s, "
+                                  f"got {self.prewarp!r}", "controller.prewarp")
 
 
 def as_controller(obj) -> Controller:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .compensators import STAGE_KEYS, Controller, Stage
+from .compensators import STAGE_KEYS, Controller, Sampling, Stage
 from .errors import ConfigError, ConfigFileError, DualSpinError
 from .units import parse_quantity
 from .vehicle import Damper, DualSpinVehicle, FlexMode, PassiveDamping
@@ -26,7 +26,7 @@ FLEX_KEYS = {"frequency": "frequency", "effective_inertia": "inertia", "zeta": "
 PASSIVE_KEYS = {"time_constant": "time"}
 DAMPER_KEYS = {"mass": "mass", "position": "length", "axis": "dimensionless",
                "stiffness": "stiffness", "damping": "damping"}
-CONTROLLER_KEYS = {"gain", "stages"}
+CONTROLLER_KEYS = {"gain", "stages", "sample_time", "compute_delay", "prewarp"}
 
 EXAMPLES = ("paper_despin", "paper_pointing", "paper_pointing_no_notch")
 
@@ -99,7 +99,16 @@ def controller_from_dict(d) -> Controller:
     stages = d.get("stages", [])
     if not isinstance(stages, list):
         raise ConfigError("expected an array of stage tables", "controller.stages")
-    return Controller.from_stages(gain, [_stage(s, i) for i, s in enumerate(stages)])
+    sampling = None
+    if "sample_time" in d:
+        sampling = Sampling(
+            parse_quantity(d["sample_time"], "controller.sample_time", "time"),
+            parse_quantity(d.get("compute_delay", 0.0), "controller.compute_delay", "time"),
+            parse_quantity(d["prewarp"], "controller.prewarp", "angular_rate") if "prewarp" in d else None)
+    elif "compute_delay" in d or "prewarp" in d:
+        raise ConfigError("needs controller.sample_time", "compute_delay" in d and "controller.compute_delay"
+                          or "controller.prewarp")
+    return Controller.from_stages(gain, [_stage(s, i) for i, s in enumerate(stages)], sampling)
 
 
 def vehicle_from_dict(d: dict) -> DualSpinVehicle:

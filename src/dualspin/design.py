@@ -26,7 +26,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
-from .batch import closed_forms, closed_loop_matrices, design_parameters, exact_roots, make_batch, parameter_kind
+from .batch import (
+    closed_forms,
+    closed_loop_matrices,
+    design_parameters,
+    exact_roots,
+    make_batch,
+    parameter_kind,
+)
 from .config import Design, design_from_dict, get_path, set_path
 from .errors import ConfigError
 from .margins import batch_margins

@@ -189,7 +189,13 @@ def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
     b = Batch.of(v, c)
     eig = closed_loop_eigenvalues(v, c, passive=True)
     t = _grid(design, opt, eig)
-    if opt.model == "linear" or not v.has_nutation:
+    if c.sampling is not None:
+        if opt.model == "nonlinear" and v.has_nutation:
+            warn.append("the nonlinear model runs the continuous controller; the sampled-data controller "
+                        "is simulated with the linear plant")
+        res = _sampled(design, opt, float(t[-1]))
+        t = res.t
+    elif opt.model == "linear" or not v.has_nutation:
         res = _linear(design, b, t, opt)
         res.model = opt.model if v.has_nutation else f"{opt.model} (a single-axis body is linear)"
     else:
@@ -250,6 +256,14 @@ def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResu
     for j in range(1, t.size):
         X[j] = Phi @ X[j - 1]
     torque = -(X[:, :n + k] @ gain_row)
+    return _linear_result(v, names, t, X, torque, lambda j: X[:, n + k + j])
+
+
+def _linear_result(v, names, t, X, torque, extra) -> SimResult:
+    """SimResult of a linear run: plant states in ``X`` (state_names order), ``extra(j)`` the
+    theta_x, theta_y and rotor-rate-change histories (j = 0, 1, 2) of a dual-spin vehicle."""
+    m = len(v.flex_modes)
+    iz = names.index("theta_z")
     omega = np.zeros((t.size, 3))
     if v.has_nutation:
         omega[:, 0], omega[:, 1] = X[:, 0], X[:, 1]
@@ -260,9 +274,9 @@ def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResu
     Hz = v.Izz_payload * omega[:, 2] + (qdot @ deltas if m else 0.0)
     if v.has_nutation:
         h = v.rotor_momentum
-        rotor = v.spin_rate + X[:, n + k + 2]
-        Hx = v.Ixx * omega[:, 0] - v.Ixz_payload * omega[:, 2] + X[:, n + k + 1] * h
-        Hy = v.Iyy * omega[:, 1] - X[:, n + k] * h
+        rotor = v.spin_rate + extra(2)
+        Hx = v.Ixx * omega[:, 0] - v.Ixz_payload * omega[:, 2] + extra(1) * h
+        Hy = v.Iyy * omega[:, 1] - extra(0) * h
         Hz = Hz - v.Ixz_payload * omega[:, 0] + v.Izz_rotor * rotor
         H = np.column_stack([Hx, Hy, Hz])
     else:
@@ -270,6 +284,58 @@ def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResu
         H = np.column_stack([np.zeros(t.size), np.zeros(t.size), Hz])
     return SimResult("linear", t, omega, X[:, iz], torque, rotor, modal, H, None, None,
                      steps=t.size - 1, has_nutation=v.has_nutation)
+
+
+def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
+    """The digital loop: the plant (linear, exact under the hold) between samples, the Tustin
+    controller at each sample, its output held after the computation delay."""
+    from .plant import plant_params, state_matrices
+    from .sampled import _gammas, check_nyquist, discrete_controller
+
+    v, c = design.vehicle, design.controller
+    smp = c.sampling
+    notes = check_nyquist(v, smp)
+    T, td = smp.sample_time, smp.compute_delay
+    A, B, iz = state_matrices(plant_params(v, passive=True))
+    names = state_names(v)
+    n = A.shape[0]
+    na = n + (3 if v.has_nutation else 0)
+    Aa, Ba = np.zeros((na, na)), np.zeros(na)
+    Aa[:n, :n], Ba[:n] = A, B
+    if v.has_nutation:
+        Aa[n, 0] = Aa[n + 1, 1] = 1.0          # transverse attitude angles
+        Ba[n + 2] = -1.0 / v.Izz_rotor          # rotor rate change, Eq. 4
+    P1, G1, _ = _gammas(Aa, Ba, td, 0.0) if td > 0 else (np.eye(na), np.zeros(na), None)
+    P2, G2, _ = _gammas(Aa, Ba, T - td, 0.0)
+    Gd = discrete_controller(c, smp)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, float)) for x in (Gd.A, Gd.B, Gd.C, Gd.D))
+    steps = int(math.ceil(duration / T))
+    if steps > 5_000_000:
+        raise ConfigError(f"{steps} samples: the duration is absurd for sample time {T:g} s", "--duration")
+    X = np.zeros((steps + 1, na))
+    wx, q0 = _initial(design, opt, 0)
+    if v.has_nutation:
+        X[0, 0] = wx
+    for i in range(len(v.flex_modes)):
+        X[0, names.index(f"q{i}")] = q0
+    xc = np.zeros(Ac.shape[0])
+    torque = np.zeros(steps + 1)
+    u_prev = 0.0
+    on = 1.0 if opt.controller else 0.0
+    for k in range(steps):
+        y = X[k, iz]
+        u = -on * float((Cc @ xc)[0] + Dc[0, 0] * y)
+        xc = Ac @ xc + Bc[:, 0] * y
+        x = P1 @ X[k] + G1 * u_prev if td > 0 else X[k]
+        X[k + 1] = P2 @ x + G2 * u
+        torque[k] = u
+        u_prev = u
+    torque[-1] = torque[-2] if steps else 0.0
+    t = np.arange(steps + 1) * T
+    r = _linear_result(v, names, t, X[:, :n], torque, lambda j: X[:, n + j])
+    r.model = "linear (sampled-data controller)"
+    r.warnings = notes
+    return r
 
 
 def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResult:

@@ -64,6 +64,18 @@ def analysis_text(a: Analysis) -> str:
              ("phase margin", _f(lp["phase_margin_deg"], "{:.2f}", "deg")),
              ("crossover", _f(lp["crossover_rad_s"], unit="rad/s")),
              ("closed loop stable (all roots)", _f(lp["closed_loop_stable"]))]
+    smp = d.get("sampled")
+    if smp:
+        rows.append((None, f"SAMPLED-DATA CONTROLLER: T = {smp['sample_time_s']:g} s, compute delay "
+                           f"{smp['compute_delay_s']:g} s, Nyquist {smp['nyquist_rad_s']:.4g} rad/s "
+                           "(the sections above are the continuous equivalent)"))
+        for m in smp["modes"]:
+            rows.append((f"{m['name']} tau exact (z-domain)", f"{_f(m['tau_exact_s'], unit='s')}  (continuous "
+                         f"{_f(m['tau_continuous_exact_s'], unit='s')}, sampled closed form "
+                         f"{_f(m['tau_closed_form_s'], unit='s')})"))
+        rows.append(("closed loop stable (z-domain)", _f(smp["closed_loop_stable"])))
+        for wmsg in smp["warnings"]:
+            rows.append(("warning", wmsg))
     w = max(len(k) for k, _ in rows if k)
     for k, val in rows:
         out.append(f"  {k.ljust(w)}  {val}" if k else f"\n{val}")
