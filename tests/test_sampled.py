@@ -110,3 +110,12 @@ def test_no_sampling_means_no_sampled_section():
     d = load_example("paper_despin")
     assert analyze(d.vehicle, d.controller).to_dict()["sampled"] is None
     assert math.isfinite(np.pi)
+
+
+def test_nonlinear_vehicle_with_the_digital_loop_matches_z_roots():
+    d = _sampled(0.1, delay=0.05)
+    a = analyze(d.vehicle, d.controller).to_dict()["sampled"]["modes"][0]
+    r = simulate(d, SimOptions(model="nonlinear", duration=600.0))
+    assert r.model == "nonlinear (sampled-data controller)"
+    assert r.tau_fit == pytest.approx(a["tau_exact_s"], rel=0.01)
+    assert r.momentum_drift < 1e-9

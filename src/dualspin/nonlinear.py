@@ -34,15 +34,17 @@ RK_E5 = np.ascontiguousarray(_c.E5)
 
 
 def pack(J, Izr, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.0,
-         damper=None) -> tuple:
-    """Parameters of :func:`rhs` as a numba-friendly tuple (all float64)."""
+         damper=None, torque_held=0.0) -> tuple:
+    """Parameters of :func:`rhs` as a numba-friendly tuple (all float64). ``torque_held`` is an
+    external despin torque added to the loop's (a sampled-data controller's held output)."""
     f = lambda x: np.ascontiguousarray(np.asarray(x, float))  # noqa: E731
     if damper is None:
         dm, db, dn, dk, dc = 0.0, np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.0, 0.0
     else:
         dm, db, dn, dk, dc = damper.mass, damper.position, damper.axis, damper.stiffness, damper.damping
     return (f(J), float(Izr), f(delta), f(zeta), f(omega_f), f(np.atleast_2d(Ac).reshape(len(Cc), len(Cc))),
-            f(Cc), float(Dc), float(controller_on), float(sigma), float(dm), f(db), f(dn), float(dk), float(dc))
+            f(Cc), float(Dc), float(controller_on), float(sigma), float(dm), f(db), f(dn), float(dk), float(dc),
+            float(torque_held))
 
 
 @njit(cache=True)
@@ -60,16 +62,16 @@ def azimuth(y):
 @njit(cache=True)
 def torque(y, P):
     """Despin motor torque on the payload T_z = -(C_c x_c + D_c psi) (0 with the loop off)."""
-    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc = P
+    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc, Th = P
     m, k = dl.size, Cc.size
     xc = y[8 + 2 * m:8 + 2 * m + k]
-    return -on * (np.dot(Cc, xc) + Dc * azimuth(y))
+    return -on * (np.dot(Cc, xc) + Dc * azimuth(y)) + Th
 
 
 @njit(cache=True)
 def momentum_body(y, P):
     """Total angular momentum about the centre of mass, payload-frame components."""
-    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc = P
+    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc, Th = P
     m, k = dl.size, Cc.size
     w = y[4:7]
     qd = y[8 + m:8 + 2 * m]
@@ -84,7 +86,7 @@ def momentum_body(y, P):
 
 @njit(cache=True)
 def rhs(t, y, P):
-    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc = P
+    J, Izr, dl, zt, wf, Ac, Cc, Dc, on, sig, dm, db, dn, dk, dc, Th = P
     m, k = dl.size, Cc.size
     qw, qx, qy, qz = y[0], y[1], y[2], y[3]
     w = y[4:7]
@@ -92,7 +94,7 @@ def rhs(t, y, P):
     qd = y[8 + m:8 + 2 * m]
     xc = y[8 + 2 * m:8 + 2 * m + k]
     psi = azimuth(y)
-    T = -on * (np.dot(Cc, xc) + Dc * psi)
+    T = -on * (np.dot(Cc, xc) + Dc * psi) + Th
     H = momentum_body(y, P)
     nd = 3 + m + (1 if dm > 0.0 else 0)
     M = np.zeros((nd, nd))

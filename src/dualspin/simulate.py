@@ -190,10 +190,8 @@ def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
     eig = closed_loop_eigenvalues(v, c, passive=True)
     t = _grid(design, opt, eig)
     if c.sampling is not None:
-        if opt.model == "nonlinear" and v.has_nutation:
-            warn.append("the nonlinear model runs the continuous controller; the sampled-data controller "
-                        "is simulated with the linear plant")
-        res = _sampled(design, opt, float(t[-1]))
+        res = (_nonlinear_sampled(design, b, opt, float(t[-1])) if opt.model == "nonlinear" and v.has_nutation
+               else _sampled(design, opt, float(t[-1])))
         t = res.t
     elif opt.model == "linear" or not v.has_nutation:
         res = _linear(design, b, t, opt)
@@ -338,7 +336,7 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     return r
 
 
-def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResult:
+def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None) -> SimResult:
     from . import nonlinear as nl
 
     v = design.vehicle
@@ -349,7 +347,8 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimR
     sigma = v.passive.rate if v.passive else 0.0
     P = nl.pack(J, v.Izz_rotor, np.sqrt([md.effective_inertia for md in v.flex_modes]),
                 [md.zeta for md in v.flex_modes], [md.omega for md in v.flex_modes],
-                Ac, Cc, Dc, 1.0 if opt.controller else 0.0, sigma, v.damper)
+                Ac, Cc, Dc, 1.0 if (opt.controller if controller_on is None else controller_on) else 0.0,
+                sigma, v.damper)
     nd = 2 if v.damper is not None else 0
     y0 = np.zeros(8 + 2 * m + k + nd)
     wx, q0 = _initial(design, opt, k)
@@ -374,8 +373,56 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimR
     S = nl.series(Y, P)
     modal = Y[:, 8:8 + m]
     damper = Y[:, 8 + 2 * m + k] if v.damper is not None else None
-    return SimResult("nonlinear", t, Y[:, 4:7], S[:, 4], S[:, 3], Y[:, 7], modal, S[:, :3], damper, None,
-                     steps=int(steps), has_nutation=True, warnings=notes)
+    res = SimResult("nonlinear", t, Y[:, 4:7], S[:, 4], S[:, 3], Y[:, 7], modal, S[:, :3], damper, None,
+                    steps=int(steps), has_nutation=True, warnings=notes)
+    res.params, res.state0 = P, y0
+    return res
+
+
+def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: float) -> SimResult:
+    """The nonlinear vehicle with the digital loop: the sensed azimuth sampled every T, the Tustin
+    controller updated, its output held on the motor after the computation delay."""
+    from . import nonlinear as nl
+    from .sampled import check_nyquist, discrete_controller
+
+    v, c = design.vehicle, design.controller
+    smp = c.sampling
+    notes = check_nyquist(v, smp)
+    T, td = smp.sample_time, smp.compute_delay
+    steps = int(math.ceil(duration / T))
+    t = np.arange(steps + 1) * T
+    proto = _nonlinear(design, b, t[:2], opt, controller_on=False)      # initial state and parameters
+    P, y = proto.params, proto.state0
+    Gd = discrete_controller(c, smp)
+    Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, float)) for x in (Gd.A, Gd.B, Gd.C, Gd.D))
+    xc = np.zeros(Ac.shape[0])
+    Y = np.empty((steps + 1, y.size))
+    Y[0] = y
+    u_prev, total = 0.0, 0
+    on = 1.0 if opt.controller else 0.0
+    h0 = T / 4
+    for k in range(steps):
+        psi = float(nl.azimuth(y))
+        u = -on * float((Cc @ xc)[0] + Dc[0, 0] * psi)
+        xc = Ac @ xc + Bc[:, 0] * psi
+        for t0, t1, held in ((t[k], t[k] + td, u_prev), (t[k] + td, t[k + 1], u)):
+            if t1 > t0:
+                seg, n_, ok = nl.integrate(y, np.array([t0, t1]), P[:-1] + (held,), opt.rtol, opt.atol, h0,
+                                           opt.max_steps)
+                total += n_
+                if not ok:
+                    raise ConfigError(f"the integrator stopped at t = {t0:.4g} s", "--rtol")
+                y = seg[-1]
+        Y[k + 1] = y
+        u_prev = u
+    S = nl.series(Y, P)
+    m, kc = len(v.flex_modes), P[6].size
+    res = SimResult("nonlinear (sampled-data controller)", t, Y[:, 4:7], S[:, 4], np.zeros(t.size), Y[:, 7],
+                    Y[:, 8:8 + m], S[:, :3], Y[:, 8 + 2 * m + kc] if v.damper is not None else None, None,
+                    steps=total, has_nutation=True, warnings=notes)
+    res.torque[:-1] = -v.Izz_rotor * np.diff(Y[:, 7]) / T          # mean motor torque over each sample
+    res.torque[-1] = res.torque[-2] if steps else 0.0
+    return res
 
 
 def _quaternion(R: np.ndarray) -> np.ndarray:
