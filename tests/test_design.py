@@ -122,3 +122,20 @@ def test_bare_gain_range_is_in_the_unit_of_the_file():
     assert f.lo == pytest.approx(0.1 * ftlbf_per_deg) and f.hi == pytest.approx(3 * ftlbf_per_deg)
     g = parse_free(d, "controller.gain=10N*m/rad:20N*m/rad")
     assert (g.lo, g.hi) == (10.0, 20.0)
+
+
+def test_tune_robust_over_a_spin_rate_range():
+    """spin_rate=60rpm:80rpm: the reported objective is the worst case over the range."""
+    from dualspin.design import tune
+    d = load_example("paper_despin")
+    free = [parse_free(d, "controller.gain=0.2:2")]
+    cons = [parse_constraint("spin_rate=60rpm:80rpm"), parse_constraint("phase_margin>=30deg")]
+    r = tune(d, free, "nutation", cons, maxiter=15)
+    assert r.feasible
+    tuned = design_from_dict(r.raw)
+    taus = [analyze(x.vehicle, x.controller).nutation.tau_exact for x in
+            (design_from_dict(set_path(tuned.raw, "vehicle.spin_rate", f"{w} rpm")) for w in (60, 65, 70, 75, 80))]
+    worst = -1 / float(r.after.objective[0])
+    assert worst == pytest.approx(max(taus), rel=1e-6)
+    # and it is no worse than the untuned design's worst case over the same range
+    assert worst <= -1 / float(r.before.objective[0]) + 1e-9
