@@ -94,6 +94,7 @@ vehicles = st.builds(
     st.lists(st.floats(0, 0.05), min_size=3, max_size=3), st.sampled_from([None, 300.0, -500.0]))
 
 
+@pytest.mark.filterwarnings("ignore:underflow encountered:RuntimeWarning")   # inside python-control's polyval
 @settings(max_examples=60, deadline=None)
 @given(vehicles)
 def test_coupled_tf_equals_state_space_for_random_vehicles(v):

@@ -154,7 +154,7 @@ def render_html(review, progress=None) -> str:
         ["phase margin", _num(lp["phase_margin_deg"], "{:.2f}", "deg")],
         ["gain crossover", _num(lp["crossover_rad_s"], "{:.4g}", "rad/s")],
         ["closed loop stable (all roots)", _num(lp["closed_loop_stable"])],
-        ["slowest closed-loop root, Re", _num(lp["max_real_part"], "{:.4g}", "1/s")]]))
+        ["largest real part of the closed-loop roots", _num(lp["max_real_part"], "{:.4g}", "1/s")]]))
     parts.append("<h2>Results: published, corrected and exact</h2>")
     parts.append(_table(["mode", "r or rho", "A", "phi", "tau published", "tau corrected", "tau exact",
                          "zeta published", "zeta corrected", "zeta exact", "stable"], _results_rows(ad)))
