@@ -383,7 +383,7 @@ def _tune_table(d, r) -> str:
 def cmd_tune(args) -> int:
     import time
 
-    from .config import load, to_toml
+    from .config import load
     from .design import parse_constraint, parse_free, tune
     from .progress import Progress
 
@@ -396,17 +396,24 @@ def cmd_tune(args) -> int:
     print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
           f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
     print(_tune_table(d, r))
+    return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint")
+
+
+def _write_design(r, raw: dict, output, header: str, key: str) -> int:
+    """Refuse an infeasible result (the best found is already printed), else write the configuration."""
+    from .config import to_toml
+
     if not r.feasible:
-        why = "; ".join(r.failed_constraints())
-        raise DualSpinError(f"no design meets the constraints; best found above: {why}", "--constraint")
-    if args.output:
-        write_atomic(Path(args.output), f"# tuned by dualspin tune from {d.source}\n" + to_toml(r.raw))
-        print(f"  wrote {args.output}")
+        raise DualSpinError("no design meets the constraints; best found above: " + "; ".join(r.failed_constraints()),
+                            key)
+    if output:
+        write_atomic(Path(output), header + "\n" + to_toml(raw))
+        print(f"  wrote {output}")
     return 0
 
 
 def cmd_notch(args) -> int:
-    from .config import load, to_toml
+    from .config import load
     from .design import design_notch, parse_constraint, stable_bands
     from .progress import Progress
     from .units import cli_quantity
@@ -432,13 +439,7 @@ def cmd_notch(args) -> int:
           f"omega_den {stage['omega_den']}, zeta_den {stage['zeta_den']}")
     print(_tune_table(d, r))
     print(f"  mode {args.mode} stable for frequencies: before {fmt(before)}; after {fmt(after)}")
-    if not r.feasible:
-        raise DualSpinError("no notch meets the constraints; best found above: " + "; ".join(r.failed_constraints()),
-                            "--band")
-    if args.output:
-        write_atomic(Path(args.output), f"# notch designed by dualspin notch from {d.source}\n" + to_toml(tuned.raw))
-        print(f"  wrote {args.output}")
-    return 0
+    return _write_design(r, tuned.raw, args.output, f"# notch designed by dualspin notch from {d.source}", "--band")
 
 
 def cmd_analyze(args) -> int:
