@@ -135,3 +135,17 @@ def test_1e8_point_closed_form_sweep_stays_within_2_GB():
     peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     assert peak_kb < 2 * 1024 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
     assert math.isfinite(float(p.stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))
+
+
+def test_strong_coupling_roots_match_per_point_continuation():
+    """r from 0.3 to 0.97: the first-order seed is poor, the fallback paths carry the points."""
+    d = load_example("paper_despin")
+    r = np.array([0.3, 0.6, 0.8, 0.9, 0.97])
+    ixz = np.sqrt(r * d.vehicle.Izz_payload * d.vehicle.Ixx)
+    b = make_batch(d, {"vehicle.Ixz_payload": ixz})
+    roots = exact_roots(b)[0]
+    for i, x in enumerate(ixz):
+        di = design_from_dict(set_path(d.raw, "vehicle.Ixz_payload", float(x)))
+        ref = mode_roots(di.vehicle, di.controller, passive=False)[0]
+        assert ref.method == "continuation"
+        assert roots.root[i] == pytest.approx(ref.root, rel=1e-9), (r[i], roots.method[i])

@@ -512,7 +512,13 @@ def _fallback(sub: Batch, uncoupled, seed, model, passive, nutation):
 
     start = uncoupled - (sub.plant.sigma if (passive and nutation) else 0.0)
     sc, ok = continuation(sub, start, model, passive)
-    for i in np.nonzero(~ok)[0]:
+    for steps in (128, 512):                 # finer vectorised paths for the points that failed
+        bad = np.nonzero(~ok)[0]
+        if not bad.size:
+            break
+        sc2, ok2 = continuation(sub.take(bad), start[bad], model, passive, steps=steps)
+        sc[bad], ok[bad] = np.where(ok2, sc2, sc[bad]), ok2
+    for i in np.nonzero(~ok)[0]:              # the last resort: adaptive steps, one point at a time
         one = sub.take(np.array([i]))
         F = lambda z, eps, one=one: characteristic(one, np.array([z]), eps, model, passive).v[0]  # noqa: E731
         sc[i], ok[i], _ = continue_root(F, complex(start[i]))
