@@ -8,10 +8,11 @@ points (broadcast views where a value is shared). On it:
   seeded by the corrected first-order root, refined by Newton on the
   characteristic function Phi (analytic derivative by dual numbers); where
   Newton fails, lands farther from its seed than the first-order shift
-  itself, or finds two roots close together, the point falls back to a
-  vectorised continuation in the coupling (as :mod:`dualspin.roots`)
-  confirmed on the batched eigenvalues of the closed-loop state matrices
-  (``numpy.linalg.eigvals`` on a stack).
+  itself, loses most of the mode's frequency, or finds two modes' roots close
+  together, the point falls back to continuation in the coupling (as
+  :mod:`dualspin.roots`: vectorised with 32, then 128, then 512 steps, then
+  adaptive per point), confirmed on the batched eigenvalues of the closed-loop
+  state matrices (``numpy.linalg.eigvals`` on a stack).
 
 Method codes per point and mode: 0 Newton from the closed form,
 1 continuation confirmed by eigenvalues, 2 nearest eigenvalue to the seed.
@@ -487,7 +488,10 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
         with np.errstate(invalid="ignore"):
             jumped = np.abs(s - seed) > 0.5 * np.abs(seed - m.uncoupled) + 1e-9 * np.abs(seed)
         out.append(s)
-        flags.append(~conv | jumped | (s.imag <= 0) | force_fallback)
+        # a mode root that lost most of its frequency has likely landed on another root (say the
+        # loop's real integrator root): let continuation decide
+        lost = s.imag < 0.25 * np.abs(m.uncoupled.imag)
+        flags.append(~conv | jumped | lost | force_fallback)
     for i in range(len(out)):                     # two modes on nearly one root: both are suspect
         for j in range(i):
             same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
