@@ -124,3 +124,36 @@ def test_decay_fit_recovers_a_known_damped_sinusoid():
     zeta = (1 / 17.0) / math.hypot(1 / 17.0, 2.2)
     assert f.damping_ratio == pytest.approx(zeta, rel=1e-3)
     assert fit_decay(t[:10], x[:10]) is None
+
+
+@pytest.mark.parametrize("damper,key", [
+    ({"mass": "3000 kg"}, "damper.mass"),              # more than the vehicle inertia can hold
+    ({"stiffness": "-1 N/m"}, "damper.stiffness"),
+    ({"axis": [0, 0, 0]}, "damper.axis"),
+    ({"position": ["1 m", "2 m"]}, "damper.position"),
+    ({"damping": "3 kg"}, "damper.damping"),
+])
+def test_bad_damper_is_a_one_line_error(tmp_path, damper, key):
+    import subprocess
+    import sys
+
+    from dualspin.config import to_toml
+    base = {"mass": "5 kg", "position": ["0 m", "1.5 m", "0.8 m"], "axis": [1, 0, 0],
+            "stiffness": "9 N/m", "damping": "4 N*s/m"}
+    f = tmp_path / "d.toml"
+    f.write_text(to_toml(load_example("paper_despin").raw | {"damper": base | damper}))
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), "--model", "linear"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("args,key", [(["--duration", "-5"], "--duration"), (["--duration", "5 kg"], "--duration"),
+                                      (["--rtol", "1e-30"], "--rtol"), (["--nutation-rate", "1 m"], "--nutation-rate")])
+def test_bad_simulate_options_exit_2(args, key):
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", *args],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and key in p.stderr and len(p.stderr.strip().splitlines()) == 1
