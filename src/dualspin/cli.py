@@ -615,6 +615,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dualspin: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:          # output piped into `head` and the like: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception as e:  # a bug, not bad input: one line, traceback on request
         if os.environ.get("DUALSPIN_DEBUG"):
             raise

@@ -153,7 +153,7 @@ def _grid(design: Design, opt: SimOptions, eig: np.ndarray) -> np.ndarray:
     if n > 20_000_000:
         raise ConfigError(f"{n} output samples: the duration is absurd for this vehicle's frequencies",
                           "--duration")
-    return np.linspace(0.0, n * dt, n + 1)
+    return np.linspace(0.0, dur, n + 1)
 
 
 def _warn_sensor(design: Design, opt: SimOptions) -> list:
