@@ -208,7 +208,8 @@ def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
     return res
 
 
-def _initial(design: Design, opt: SimOptions, nk: int) -> tuple[float, float]:
+def _initial(design: Design, opt: SimOptions) -> tuple[float, float]:
+    """Initial transverse rate (dual-spin) and modal coordinate (with flexible modes)."""
     v = design.vehicle
     wx = opt.nutation_rate if v.has_nutation else 0.0
     q0 = opt.mode_amplitude if v.flex_modes else 0.0
@@ -242,7 +243,7 @@ def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResu
         Aa[n + k + 1, 1] = 1.0            # theta_y' = omega_y
         Aa[n + k + 2, :n + k] = gain_row / v.Izz_rotor   # Izz^R d(omega_s)' = -T_z
     x0 = np.zeros(na)
-    wx, q0 = _initial(design, opt, k)
+    wx, q0 = _initial(design, opt)
     if v.has_nutation:
         x0[0] = wx
     for i in range(m):
@@ -311,7 +312,7 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     if steps > 5_000_000:
         raise ConfigError(f"{steps} samples: the duration is absurd for sample time {T:g} s", "--duration")
     X = np.zeros((steps + 1, na))
-    wx, q0 = _initial(design, opt, 0)
+    wx, q0 = _initial(design, opt)
     if v.has_nutation:
         X[0, 0] = wx
     for i in range(len(v.flex_modes)):
@@ -351,7 +352,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
                 sigma, v.damper)
     nd = 2 if v.damper is not None else 0
     y0 = np.zeros(8 + 2 * m + k + nd)
-    wx, q0 = _initial(design, opt, k)
+    wx, q0 = _initial(design, opt)
     y0[4], y0[7] = wx, v.spin_rate
     y0[8:8 + m] = q0
     # inertial frame: Z along the initial angular momentum, X the projection of the payload x-axis
