@@ -83,3 +83,22 @@ def test_report_renders_in_headless_chromium(report, tmp_path):
         assert shot.stat().st_size > 50_000
     finally:
         driver.quit()
+
+
+def test_report_of_a_sampled_design_shows_the_z_domain_results(tmp_path):
+    from dualspin.config import set_path, to_toml
+    raw = set_path(load_example("paper_despin").raw, "controller.sample_time", "0.1 s")
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(to_toml(raw))
+    out = tmp_path / "s.html"
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", str(cfg), "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    text = out.read_text()
+    d = load_example("paper_despin")
+    from dualspin import analyze as an
+    from dualspin.config import design_from_dict
+    ds = design_from_dict(raw)
+    tau = an(ds.vehicle, ds.controller).to_dict()["sampled"]["modes"][0]["tau_exact_s"]
+    assert "Sampled-data controller (T = 0.1 s)" in text and f"{tau:.5g} s" in text
+    assert d.controller.sampling is None

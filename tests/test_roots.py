@@ -213,3 +213,24 @@ def test_delay_reduces_phase_margin_by_omega_c_T():
     assert m1.crossover_rad_s == pytest.approx(m0.crossover_rad_s, rel=1e-10)
     assert m1.phase_margin_deg == pytest.approx(m0.phase_margin_deg - math.degrees(0.1 * m0.crossover_rad_s),
                                                 rel=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(5.0, 60.0))
+def test_flex_closed_form_converges_to_exact_root_as_rho_vanishes(freq):
+    """Eq. 25 (corrected) is first order in rho: its error against the exact root falls tenfold with rho.
+    (With structural damping added by Eq. 20 the sum is first order in rho and zeta together, and a
+    relative error of order zeta remains; test_passive checks that case at the paper's example.)"""
+    zeta = 0.0
+    from dualspin import load_example
+    c = load_example("paper_pointing").controller
+    errs = []
+    for delta2 in (0.35, 0.035):                       # rho = 0.01 and 0.001
+        f = analyze(pointing_vehicle(zeta=zeta, frequency=freq, delta2=delta2), c).flex_modes[0].to_dict()
+        H = f["gain"] * np.exp(1j * np.radians(f["phase_deg"]))
+        assume(abs(1 + H) > 0.2)
+        rate_cf, rate_ex = 1 / f["tau_closed_form_s"], 1 / f["tau_exact_s"]
+        errs.append(abs(rate_cf - rate_ex) / (abs(rate_ex - zeta * 2 * np.pi * freq) + 1e-300))
+        # round-off floor: Re(s) of the exact root is known to about 1e-12 |s|
+        floor = 1e-12 * f["root_frequency_rad_s"] * abs(f["tau_exact_s"])
+    assert errs[1] < 0.2 * errs[0] + floor

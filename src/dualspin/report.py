@@ -158,6 +158,17 @@ def render_html(review, progress=None) -> str:
     parts.append("<h2>Results: published, corrected and exact</h2>")
     parts.append(_table(["mode", "r or rho", "A", "phi", "tau published", "tau corrected", "tau exact",
                          "zeta published", "zeta corrected", "zeta exact", "stable"], _results_rows(ad)))
+    smp = ad.get("sampled")
+    if smp:
+        parts.append(f"<h2>Sampled-data controller (T = {smp['sample_time_s']:g} s)</h2>")
+        parts.append(_table(["mode", "tau exact, z-domain", "sampled closed form", "continuous exact", "stable"],
+                            [[html.escape(m["name"]), _num(m["tau_exact_s"], unit="s"),
+                              _num(m["tau_closed_form_s"], unit="s"), _num(m["tau_continuous_exact_s"], unit="s"),
+                              _num(m["stable"])] for m in smp["modes"]]))
+        parts.append(f"<p class='meta'>compute delay {smp['compute_delay_s']:g} s, Nyquist "
+                     f"{smp['nyquist_rad_s']:.4g} rad/s; closed loop stable (z-domain): "
+                     f"{_num(smp['closed_loop_stable'])}. "
+                     + " ".join(html.escape(w) for w in smp["warnings"]) + "</p>")
     parts.append("<p class='meta'>" + "<br>".join(html.escape(f"{k}: {v}") for k, v in MODELS.items()) + "</p>")
     step()
     parts.append("<h2>Figures</h2>")
