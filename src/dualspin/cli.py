@@ -7,59 +7,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
-import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import DualSpinError
+from .output import CsvSink, dumps, fmt_cell, write_atomic
+from .textout import tune_table
 
 EXIT_BAD_INPUT = 2
-
-
-def _clean(x):
-    """JSON-safe copy: non-finite floats -> null, complex -> {re, im}."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, complex):
-        return {"re": _clean(x.real), "im": _clean(x.imag)}
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if hasattr(x, "item") and not isinstance(x, (str, bytes)):  # numpy scalar
-        return _clean(x.item())
-    return x
-
-
-def dumps(obj) -> str:
-    """Strict JSON text of a result dictionary (``allow_nan=False``)."""
-    return json.dumps(_clean(obj), indent=2, allow_nan=False)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, so no half-written file is left."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 MAX_IN_MEMORY = 2_000_000
@@ -89,42 +47,6 @@ def _positive_int(name):
             raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {v}")
         return v
     return conv
-
-
-def _fmt(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "1" if v else "0"
-    return f"{v:.10g}"
-
-
-class _CsvSink:
-    """Streams sweep chunks into a CSV file written atomically (temp file, renamed at the end)."""
-
-    def __init__(self, path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
-        self.f = os.fdopen(fd, "w", encoding="utf-8")
-        self.header = None
-
-    def write(self, values: dict, cols: dict) -> None:
-        data = {**values, **cols}
-        if self.header is None:
-            self.header = list(data)
-            self.f.write(",".join(self.header) + "\n")
-        arrs = [np.asarray(data[k]) for k in self.header]
-        fmt = ",".join("%d" if a.dtype == bool or a.dtype.kind in "iu" else "%.10g" for a in arrs)
-        rows = zip(*[a.astype(int).tolist() if a.dtype == bool else a.tolist() for a in arrs])
-        self.f.write("\n".join(fmt % r for r in rows) + "\n")
-
-    def commit(self) -> None:
-        self.f.close()
-        os.chmod(self.tmp, 0o666 & ~_umask())
-        os.replace(self.tmp, self.path)
-
-    def abort(self) -> None:
-        self.f.close()
-        Path(self.tmp).unlink(missing_ok=True)
 
 
 def _check_plot_format(path) -> None:
@@ -160,7 +82,7 @@ def cmd_sweep(args) -> int:
             names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
             if args.y not in names:
                 raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(names)}", "--y")
-    sink = _CsvSink(args.csv) if args.csv else None
+    sink = CsvSink(args.csv) if args.csv else None
     bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
     t0 = time.perf_counter()
     result, part = None, None
@@ -205,7 +127,7 @@ def cmd_sweep(args) -> int:
             ("tau_closed_form_s", "tau_exact_s", "damping_ratio_closed_form", "damping_ratio_exact", ".stable"))]
         print("  ".join(f"{k:>22}" for k in show))
         for row in zip(*[result.columns[k].tolist() for k in show]):
-            print("  ".join(f"{_fmt(v):>22}" for v in row))
+            print("  ".join(f"{fmt_cell(v):>22}" for v in row))
     else:
         s = summ.to_dict()
         for k, n in s["unstable_points"].items():
@@ -352,34 +274,6 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _tune_table(d, r) -> str:
-    """Before and after, side by side."""
-    from .config import get_path
-    from .design import _format_like
-
-    rows = [("", "before", "after")]
-    for f, a, b in zip(r.free, r.x0, r.x):
-        try:
-            orig = get_path(d.raw, f.key)
-        except DualSpinError:
-            orig = None
-        rows.append((f.key, str(_format_like(orig, a, f.kind)), str(_format_like(orig, b, f.kind))))
-    label = {"nutation": "nutation tau_net (exact, worst case) [s]",
-             "flex": "smallest flexible-mode damping (exact) [%]",
-             "all": "smallest damping ratio, all modes (exact) [%]"}[r.objective]
-    conv = (lambda o: f"{-1 / o:.5g}" if o < 0 else "unstable") if r.objective == "nutation" else \
-        (lambda o: f"{-100 * o:.4g}")
-    rows.append((label, conv(float(r.before.objective[0])), conv(float(r.after.objective[0]))))
-    for k, unit in (("phase_margin", "deg"), ("gain_margin", "dB"), ("crossover", "rad/s"),
-                    ("stable_band_worst_damping", "%")):
-        if k in r.after.metrics:
-            s = 100 if unit == "%" else 1
-            rows.append((f"{k} [{unit}]", f"{s * float(r.before.metrics[k][0]):.4g}", f"{s * float(r.after.metrics[k][0]):.4g}"))
-    rows.append(("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no"))
-    w = [max(len(x[i]) for x in rows) for i in range(3)]
-    return "\n".join(f"  {a.ljust(w[0])}  {b.rjust(w[1])}  {c.rjust(w[2])}" for a, b, c in rows)
-
-
 def cmd_tune(args) -> int:
     import time
 
@@ -395,7 +289,7 @@ def cmd_tune(args) -> int:
         r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog)
     print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
           f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
-    print(_tune_table(d, r))
+    print(tune_table(d, r))
     return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint")
 
 
@@ -437,7 +331,7 @@ def cmd_notch(args) -> int:
     print(f"{d.name}: notch for mode {args.mode} over {lo:g}-{hi:g} Hz")
     print(f"  biquad stage: omega_num {stage['omega_num']}, zeta_num {stage['zeta_num']}, "
           f"omega_den {stage['omega_den']}, zeta_den {stage['zeta_den']}")
-    print(_tune_table(d, r))
+    print(tune_table(d, r))
     print(f"  mode {args.mode} stable for frequencies: before {fmt(before)}; after {fmt(after)}")
     return _write_design(r, tuned.raw, args.output, f"# notch designed by dualspin notch from {d.source}", "--band")
 

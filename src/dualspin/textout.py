@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from .analysis import Analysis
+from .errors import DualSpinError
 from .vehicle import SLUG_FT2
 
 
@@ -80,3 +81,31 @@ def analysis_text(a: Analysis) -> str:
     for k, val in rows:
         out.append(f"  {k.ljust(w)}  {val}" if k else f"\n{val}")
     return "\n".join(out)
+
+
+def tune_table(d, r) -> str:
+    """Before and after, side by side."""
+    from .config import get_path
+    from .design import _format_like
+
+    rows = [("", "before", "after")]
+    for f, a, b in zip(r.free, r.x0, r.x):
+        try:
+            orig = get_path(d.raw, f.key)
+        except DualSpinError:
+            orig = None
+        rows.append((f.key, str(_format_like(orig, a, f.kind)), str(_format_like(orig, b, f.kind))))
+    label = {"nutation": "nutation tau_net (exact, worst case) [s]",
+             "flex": "smallest flexible-mode damping (exact) [%]",
+             "all": "smallest damping ratio, all modes (exact) [%]"}[r.objective]
+    conv = (lambda o: f"{-1 / o:.5g}" if o < 0 else "unstable") if r.objective == "nutation" else \
+        (lambda o: f"{-100 * o:.4g}")
+    rows.append((label, conv(float(r.before.objective[0])), conv(float(r.after.objective[0]))))
+    for k, unit in (("phase_margin", "deg"), ("gain_margin", "dB"), ("crossover", "rad/s"),
+                    ("stable_band_worst_damping", "%")):
+        if k in r.after.metrics:
+            s = 100 if unit == "%" else 1
+            rows.append((f"{k} [{unit}]", f"{s * float(r.before.metrics[k][0]):.4g}", f"{s * float(r.after.metrics[k][0]):.4g}"))
+    rows.append(("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no"))
+    w = [max(len(x[i]) for x in rows) for i in range(3)]
+    return "\n".join(f"  {a.ljust(w[0])}  {b.rjust(w[1])}  {c.rjust(w[2])}" for a, b, c in rows)
