@@ -201,6 +201,11 @@ def cmd_simulate(args) -> int:
                        if args.nutation_rate is not None else SimOptions.nutation_rate),
         mode_amplitude=args.mode_amplitude, controller=not args.open_loop,
         rtol=args.rtol, atol=args.atol)
+    if opt.model == "nonlinear" and d.vehicle.has_nutation:
+        from . import nonlinear
+        cache = Path(nonlinear.__file__).parent / "__pycache__"
+        if not list(cache.glob("nonlinear.integrate-*.nbi")):
+            print("dualspin: compiling the nonlinear model (first run only, about 15 s)", file=sys.stderr)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
