@@ -45,3 +45,15 @@ def test_unreachable_scheduler_is_a_one_line_error():
     with pytest.raises(DualSpinError) as e:
         connect("tcp://127.0.0.1:9", timeout=2)
     assert e.value.key == "--dask" and "\n" not in str(e.value)
+
+
+def test_cli_dask_local_equals_the_local_run():
+    import json
+    import subprocess
+    import sys
+    base = [sys.executable, "-m", "dualspin.cli", "montecarlo", "paper_despin", "--samples", "3000", "--chunk", "1000",
+            "--disperse", "vehicle.spin_rate=uniform(60rpm,80rpm)", "--seed", "5", "--json"]
+    local = subprocess.run(base, capture_output=True, text=True, timeout=300)
+    remote = subprocess.run(base + ["--dask", "local"], capture_output=True, text=True, timeout=300)
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    assert json.loads(local.stdout) == json.loads(remote.stdout)
