@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import interaction as ix
-from .compensators import STAGE_KEYS, poly_mul, stage_coefficients
+from .compensators import STAGE_KEYS, horner, poly_mul, stage_coefficients
 from .config import Design
 from .errors import ConfigError
 from .plant import PlantParams, _combine, dipoles, state_matrices
@@ -268,14 +268,6 @@ class Dual:
         return Dual(self.v * o, self.d * o)
 
     __rmul__ = __mul__
-
-
-def horner(coefs: list, s):
-    """Polynomial (coefficient list, highest first; entries arrays) at s (array or Dual)."""
-    p = coefs[0] + 0 * s
-    for c in coefs[1:]:
-        p = p * s + c
-    return p
 
 
 def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DualSpinError
-from .output import CsvSink, dumps, fmt_cell, write_atomic
+from .output import CsvSink, dumps, fmt_cell, save_figure, write_atomic
 from .textout import tune_table
 
 EXIT_BAD_INPUT = 2
@@ -104,9 +104,7 @@ def cmd_sweep(args) -> int:
             from . import plots
             fig = plots.sweep_figure(result, args.y, title=d.name)
             target = Path(args.plot)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            part = target.with_name(f".{target.name}.part{target.suffix}")
-            plots.save(fig, part)
+            part = plots.save(fig, target, commit=False)
         if sink:
             sink.commit()
         if part is not None:
@@ -215,18 +213,12 @@ def cmd_simulate(args) -> int:
         print(f"dualspin: warning: {w}", file=sys.stderr)
     a = analyze(d.vehicle, d.controller, d.name)
     if args.csv:
-        cols = r.columns()
-        names = list(cols)
-        body = "\n".join(",".join(f"{x:.10g}" for x in row) for row in zip(*[cols[k].tolist() for k in names]))
-        write_atomic(Path(args.csv), ",".join(names) + "\n" + body + "\n")
+        sink = CsvSink(args.csv)
+        sink.write({}, r.columns())
+        sink.commit()
     if args.plot:
         from . import plots
-        fig = plots.transient_figure(r, title=f"{d.name}: {r.model} simulation")
-        out = Path(args.plot)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        part = out.with_name(f".{out.name}.part{out.suffix}")
-        plots.save(fig, part)
-        os.replace(part, out)
+        plots.save(plots.transient_figure(r, title=f"{d.name}: {r.model} simulation"), args.plot)
     out = r.to_dict()
     out["wall_time_s"] = wall
     if a.nutation:
@@ -363,12 +355,8 @@ def cmd_reproduce(args) -> int:
         if out.exists() and not out.is_dir():
             raise DualSpinError(f"--out {out}: exists and is not a directory", "--out")
         for name, fig in plots.paper_figures(rep).items():
-            for ext in ("png", "svg"):
-                part = out / f".{name}.part.{ext}"
-                out.mkdir(parents=True, exist_ok=True)
-                fig.savefig(part, dpi=120)
-                os.replace(part, out / f"{name}.{ext}")
-            plots.plt.close(fig)
+            save_figure(fig, out / f"{name}.svg")
+            plots.save(fig, out / f"{name}.png")
         write_atomic(out / "table.md", rep.to_markdown())
         write_atomic(out / "table.json", dumps(rep.to_dict()) + "\n")
     print(dumps(rep.to_dict()) if args.json else rep.to_text())

@@ -97,6 +97,14 @@ def poly_mul(a: list, b: list) -> list:
     return out
 
 
+def horner(coefs: list, s):
+    """Polynomial (coefficient list, highest first; entries scalars, arrays or dual numbers) at ``s``."""
+    p = coefs[0] + 0 * s
+    for c in coefs[1:]:
+        p = p * s + c
+    return p
+
+
 def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
     """Validated numerator and denominator (highest power first) of one rational stage."""
     if stype not in STAGE_KEYS or stype == "delay":

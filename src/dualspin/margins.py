@@ -18,7 +18,7 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 
-from .compensators import as_controller
+from .compensators import as_controller, horner
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ def batch_margins(num: list, den: list, delay, Izz, n: int = 3000, w_range=(1e-4
     w = np.logspace(math.log10(w_range[0]), math.log10(w_range[1]), n)
     s = 1j * w[None, :]
     col = lambda c: np.asarray(c, float).reshape(-1, 1) if np.ndim(c) else c  # noqa: E731
-    G = _horner([col(c) for c in num], s) / _horner([col(c) for c in den], s)
+    G = horner([col(c) for c in num], s) / horner([col(c) for c in den], s)
     if np.any(delay):
         G = G * np.exp(-s * col(delay))
     H = G / (col(Izz) * s * s)
@@ -126,10 +126,3 @@ def batch_margins(num: list, den: list, delay, Izz, n: int = 3000, w_range=(1e-4
         first = np.unique(ii[order], return_index=True)[1]
         gm[ii[order][first]] = gmk[order][first]
     return gm, pm, wc
-
-
-def _horner(coefs, s):
-    p = coefs[0] + 0 * s
-    for c in coefs[1:]:
-        p = p * s + c
-    return p

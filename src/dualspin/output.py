@@ -63,8 +63,32 @@ def fmt_cell(v) -> str:
     return f"{v:.10g}"
 
 
+def part_path(path: Path) -> Path:
+    """The hidden sibling a file is written to before it is renamed into place (keeps the suffix,
+    so the format is still known from it)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.part{path.suffix}")
+
+
+def save_figure(fig, path, commit: bool = True) -> Path:
+    """Write a matplotlib figure atomically: to :func:`part_path`, then renamed to ``path``
+    (``commit=False`` leaves it at the returned part path, for the caller to rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = part_path(path)
+    try:
+        fig.savefig(part, dpi=120)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+    if commit:
+        os.replace(part, path)
+    return part
+
+
 class CsvSink:
-    """Streams sweep chunks into a CSV file written atomically (temp file, renamed at the end)."""
+    """Streams column chunks (sweep points, time histories) into a CSV file written atomically
+    (temp file, renamed at the end)."""
 
     def __init__(self, path):
         self.path = Path(path)

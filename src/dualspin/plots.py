@@ -94,10 +94,15 @@ def sweep_figure(result, y: str | None = None, title: str | None = None):
     return fig
 
 
-def save(fig, path) -> None:
-    """Save a figure (format from the extension) and close it."""
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+def save(fig, path, commit: bool = True):
+    """Save a figure atomically (format from the extension, see :func:`dualspin.output.save_figure`)
+    and close it; returns the part path when ``commit`` is False."""
+    from .output import save_figure
+
+    try:
+        return save_figure(fig, path, commit)
+    finally:
+        plt.close(fig)
 
 
 def transient_figure(sim, title: str | None = None, analysis=None):

@@ -75,13 +75,6 @@ def parse_quantity(value, key: str, kind: str) -> float:
     return x
 
 
-def format_quantity(x: float, unit: str, to: str | None = None, digits: int = 4) -> str:
-    """Format an SI value ``x`` given in ``unit``, optionally converted to ``to``."""
-    q = Q_(x, unit)
-    if to is not None:
-        q = q.to(to)
-    return f"{q.magnitude:.{digits}g} {q.units:~P}"
-
 
 def si_unit(kind: str) -> str:
     """The unit of the SI value the core uses for ``kind`` (Hz for ``frequency``)."""
