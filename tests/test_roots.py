@@ -228,7 +228,9 @@ def test_flex_closed_form_converges_to_exact_root_as_rho_vanishes(freq):
     for delta2 in (0.35, 0.035):                       # rho = 0.01 and 0.001
         f = analyze(pointing_vehicle(zeta=zeta, frequency=freq, delta2=delta2), c).flex_modes[0].to_dict()
         H = f["gain"] * np.exp(1j * np.radians(f["phase_deg"]))
-        assume(abs(1 + H) > 0.2)
+        # as in the nutation twin above: away from 1 + H = 0, and from sin(alpha) = 0 where the
+        # interaction rate itself vanishes and a relative error means nothing
+        assume(abs(1 + H) > 0.2 and abs(math.sin(np.radians(f["phase_deg"]))) > 0.05)
         rate_cf, rate_ex = 1 / f["tau_closed_form_s"], 1 / f["tau_exact_s"]
         errs.append(abs(rate_cf - rate_ex) / (abs(rate_ex - zeta * 2 * np.pi * freq) + 1e-300))
         # round-off floor: Re(s) of the exact root is known to about 1e-12 |s|
