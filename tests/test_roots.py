@@ -225,7 +225,7 @@ def test_flex_closed_form_converges_to_exact_root_as_rho_vanishes(freq):
     from dualspin import load_example
     c = load_example("paper_pointing").controller
     errs = []
-    for delta2 in (0.35, 0.035):                       # rho = 0.01 and 0.001
+    for delta2 in (0.035, 0.0035):                     # rho = 1e-3 and 1e-4, as the nutation twin's r
         f = analyze(pointing_vehicle(zeta=zeta, frequency=freq, delta2=delta2), c).flex_modes[0].to_dict()
         H = f["gain"] * np.exp(1j * np.radians(f["phase_deg"]))
         # as in the nutation twin above: away from 1 + H = 0, and from sin(alpha) = 0 where the
@@ -233,6 +233,6 @@ def test_flex_closed_form_converges_to_exact_root_as_rho_vanishes(freq):
         assume(abs(1 + H) > 0.2 and abs(math.sin(np.radians(f["phase_deg"]))) > 0.05)
         rate_cf, rate_ex = 1 / f["tau_closed_form_s"], 1 / f["tau_exact_s"]
         errs.append(abs(rate_cf - rate_ex) / (abs(rate_ex - zeta * 2 * np.pi * freq) + 1e-300))
-        # round-off floor: Re(s) of the exact root is known to about 1e-12 |s|
-        floor = 1e-12 * f["root_frequency_rad_s"] * abs(f["tau_exact_s"])
+        # round-off floor: Newton stops at 1e-13 |s|, so Re(s) is known to about that
+        floor = 1e-13 * f["root_frequency_rad_s"] * abs(f["tau_exact_s"])
     assert errs[1] < 0.2 * errs[0] + floor
