@@ -26,11 +26,13 @@ BASELINE = r"""
 import json, sys, time
 import numpy as np
 from scipy.integrate import solve_ivp
-from dualspin import load_example, nonlinear as nl, simulate as sm
-from dualspin.batch import Batch, controller_matrices
-from dualspin.decay import fit_decay
+from dualspin import load_example, simulate as sm
+from dualspin.core import nonlinear as nl
+from dualspin.core.solve import controller_matrices
+from dualspin.params import one_point
+from dualspin.core.fit import fit_decay
 d = load_example("paper_despin"); v, c = d.vehicle, d.controller
-Ac, Cc, Dc = (x[0] for x in controller_matrices(Batch.of(v, c)))
+Ac, Cc, Dc = (x[0] for x in controller_matrices(one_point(v, c)))
 P = nl.pack(np.array(v.inertia_matrix(rigid=True)), v.Izz_rotor, [], [], [], Ac, Cc, float(Dc), 1.0)
 rtol = float(sys.argv[1])
 y0 = np.zeros(8 + Cc.size); y0[0] = 1.0; y0[4] = 0.005; y0[7] = v.spin_rate

@@ -66,7 +66,8 @@ def main(argv=None):
     print(f"python-control loop (feedback + poles): {1e6 * per_point:.0f} us/point over {nb} points")
     print(f"speed-up per point: {per_point / (t_exact / n_exact):.0f}x")
     # the same points through the vectorised solver agree with the baseline
-    from dualspin.batch import exact_roots, make_batch
+    from dualspin.core.solve import exact_roots
+    from dualspin.params import make_batch
     b = make_batch(d, {"vehicle.spin_rate": spins, "vehicle.Ixz_payload": ixzs})
     mine = exact_roots(b)[0].root
     print(f"max relative difference to the python-control roots: {np.max(np.abs(mine - roots) / np.abs(roots)):.2e}")

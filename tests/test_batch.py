@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from dualspin import analyze, closed_loop_eigenvalues, load_example, mode_roots
-from dualspin.batch import CONTINUATION, NEWTON, closed_forms, exact_roots, make_batch
+from dualspin.core.solve import CONTINUATION, NEWTON, closed_forms, exact_roots
+from dualspin.params import make_batch
 from dualspin.config import design_from_dict, set_path
 
 from .conftest import SLUG_FT2
@@ -111,7 +112,7 @@ def test_batch_passive_root_matches_analyze():
     b = make_batch(d, n=1)
     r = exact_roots(b, passive=True)[0]
     n = analyze(d.vehicle, d.controller).nutation
-    assert r.root[0] == pytest.approx(n.with_passive.root, rel=1e-10)
+    assert r.root[0] == pytest.approx(n.net.root, rel=1e-10)
 
 
 def test_non_physical_points_are_reported_by_key():
@@ -146,6 +147,6 @@ def test_strong_coupling_roots_match_per_point_continuation():
     roots = exact_roots(b)[0]
     for i, x in enumerate(ixz):
         di = design_from_dict(set_path(d.raw, "vehicle.Ixz_payload", float(x)))
-        ref = mode_roots(di.vehicle, di.controller, passive=False)[0]
-        assert ref.method == "continuation"
+        ref = mode_roots(di.vehicle, di.controller, passive=False, force_continuation=True)[0]
+        assert ref.method == "continuation in the coupling"
         assert roots.root[i] == pytest.approx(ref.root, rel=1e-9), (r[i], roots.method[i])

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dualspin import interaction as ix
+from dualspin.core import closedform as ix
 
 gains = st.floats(1e-3, 1e3)
 phases = st.floats(0.01, 2 * math.pi - 0.01).filter(lambda p: abs(math.sin(p)) > 1e-3)

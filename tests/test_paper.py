@@ -22,7 +22,7 @@ def test_example1_tau_dcs_134s(despin):
         assert abs(n[key] / n["tau_exact_s"] - 1) < 0.01, key
     assert 180 < n["phase_deg"] < 270, "phi must lie in the third quadrant"
     assert n["stable"]
-    assert n["root_identification"] == "continuation"
+    assert n["root_identification"] in ("newton from the closed form", "continuation in the coupling")
 
 
 def test_example1_all_closed_loop_roots_stable(despin):

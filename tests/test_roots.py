@@ -17,18 +17,29 @@ from dualspin import (
     closed_loop_eigenvalues,
     mode_roots,
 )
-from dualspin import interaction as ix
-from dualspin.analysis import composite_loop
-from dualspin.roots import CharacteristicFunction
+from dualspin.core import closedform as ix
+from dualspin.core.charfn import characteristic
+from dualspin.core.charfn import composite_loop as _composite_loop
+from dualspin.params import one_point
 
 from .conftest import SLUG_FT2, example1_controller, example1_vehicle, pointing_vehicle
+
+
+def composite_loop(v, c, s, exclude):
+    """H_k(s) of one design: the loop without dipole ``exclude``."""
+    return _composite_loop(one_point(v, c), np.atleast_1d(np.asarray(s, complex)), exclude)[0]
+
+
+def phi(v, c, s):
+    """The characteristic function Phi(s) of one design (passive damping included)."""
+    return characteristic(one_point(v, c), np.array([s], complex), 1.0, "coupled", True).v[0]
 
 
 def test_tracked_roots_are_eigenvalues(despin, pointing):
     for d in (despin, pointing):
         eig = closed_loop_eigenvalues(d.vehicle, d.controller)
-        for m in mode_roots(d.vehicle, d.controller, eigenvalues=eig):
-            assert m.method == "continuation"
+        for m in mode_roots(d.vehicle, d.controller):
+            assert m.method in ("newton from the closed form", "continuation in the coupling")
             assert m.eigen_mismatch < 1e-9
             assert np.min(np.abs(eig - m.root)) < 1e-9 * abs(m.root)
 
@@ -73,9 +84,10 @@ def test_close_modes_are_told_apart():
         FlexMode(15.547, 2.0 * SLUG_FT2), FlexMode(15.555, 1.5 * SLUG_FT2)))
     from dualspin import load_example
     c = load_example("paper_pointing").controller
-    eig = closed_loop_eigenvalues(v, c)
-    a, b = mode_roots(v, c, eigenvalues=eig)
-    assert a.method == b.method == "continuation"
+    a, b = mode_roots(v, c, force_continuation=True)
+    assert a.method == b.method == "continuation in the coupling"
+    a2, b2 = mode_roots(v, c)                     # the default path lands on the same roots
+    assert abs(a2.root - a.root) < 1e-9 * abs(a.root) and abs(b2.root - b.root) < 1e-9 * abs(b.root)
     assert abs(a.root - b.root) > 1e-6 * abs(a.root)
     for m in (a, b):
         assert m.eigen_mismatch < 1e-9
@@ -87,9 +99,8 @@ def test_delay_root_solves_the_transcendental_equation():
     v = example1_vehicle()
     c = example1_controller(delay=0.2)
     m = mode_roots(v, c)[0]
-    F = CharacteristicFunction(v, c)
     scale = abs(v.Izz_payload * m.root**2 * np.polyval(c.den, m.root) * m.root**4)
-    assert abs(F(m.root)) < 1e-10 * scale
+    assert abs(phi(v, c, m.root)) < 1e-10 * scale
     # the delay rotates the loop phase by -omega T: the closed form sees it
     n0 = analyze(v, example1_controller()).nutation.closed_form
     n1 = analyze(v, c).nutation.closed_form
@@ -143,7 +154,7 @@ def designs(draw):
 def _nutation(params, c, r):
     v = DualSpinVehicle(Ixz_payload=math.sqrt(r * params["Izz_payload"] * params["Ixx"]), **params)
     H = complex(composite_loop(v, c, v.s_o, exclude=0))
-    return v, H, mode_roots(v, c, eigenvalues=np.array([]))[0]
+    return v, H, mode_roots(v, c)[0]
 
 
 @settings(max_examples=40, deadline=None)
@@ -176,9 +187,8 @@ def test_flex_mode_roots_are_eigenvalues(freq, delta2, zeta):
     from dualspin import load_example
     c = load_example("paper_pointing").controller
     v = pointing_vehicle(zeta=zeta, frequency=freq, delta2=delta2)
-    eig = closed_loop_eigenvalues(v, c)
-    m = mode_roots(v, c, eigenvalues=eig)[0]
-    assert m.method == "continuation"
+    m = mode_roots(v, c)[0]
+    assert m.method in ("newton from the closed form", "continuation in the coupling")
     assert m.eigen_mismatch < 1e-8
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from dualspin import analyze, load_example
 from dualspin.config import design_from_dict, set_path
-from dualspin.decay import fit_decay
+from dualspin.core.fit import fit_decay
 from dualspin.simulate import SensorModelWarning, SimOptions, simulate
 
 MODELS = ["linear", "nonlinear"]

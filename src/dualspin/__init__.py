@@ -15,7 +15,15 @@ Quick use::
     a.nutation.tau_exact          # 131.0 s
 """
 
-from .analysis import Analysis, FlexModeResult, LoopResult, NutationResult, analyze
+from .analysis import (
+    Analysis,
+    FlexModeResult,
+    LoopResult,
+    NutationResult,
+    analyze,
+    closed_loop_eigenvalues,
+    mode_roots,
+)
 from .compensators import Controller, Stage
 from .config import Design, design_from_dict, load, load_example
 from .errors import (
@@ -25,7 +33,7 @@ from .errors import (
     DualSpinError,
     ModelError,
 )
-from .interaction import (
+from .core.closedform import (
     damping_ratio,
     gyrostat_stable,
     m_function,
@@ -38,7 +46,6 @@ from .interaction import (
 )
 from .paper import reproduce
 from .plant import eq6_tf, eq7_tf, eq8_tf, eq24_tf, plant_tf, state_space
-from .roots import closed_loop_eigenvalues, mode_roots
 from .vehicle import DualSpinVehicle, FlexMode, PassiveDamping
 
 __version__ = "0.1.0"

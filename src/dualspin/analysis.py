@@ -1,75 +1,61 @@
-"""``analyze``: the despin-loop interaction with nutation and each flexible mode.
+"""``analyze``: the despin-loop interaction with nutation and each flexible mode, for one design.
 
-For every mode, side by side (paper-notes, "what a faithful implementation shows"):
-
-* ``tau_published_s``   the paper's Eq. (15)/(25) as printed;
-* ``tau_closed_form_s`` the corrected first-order form;
-* ``tau_exact_s``       -1/Re of the exact closed-loop root of the *coupled*
-  state-space plant (Eqs. 1-4 + hybrid-coordinate modes), identified by
-  continuation (:mod:`dualspin.roots`);
-* ``tau_exact_eq24_s``  the same for the paper's product-of-dipoles plant, Eq. (24).
-
-The closed forms evaluate the composite loop H_k(s) (all dynamics except
-the mode's own dipole, built as the product of the other dipoles, Eq. 24)
-at the open-loop root s_o = j omega / sqrt(1 - coupling) (Eq. 14).
-The ``MODELS`` dictionary, also in the JSON, says which plant each number uses.
-
-Nutation numbers are the despin loop's alone (tau_dcs); passive damping
-enters ``tau_net_s`` (Eq. 21 on the closed form), ``tau_net_exact_s`` (exact
-root with the equivalent linear damper) and ``stable``. A flexible mode's
-structural damping is part of the mode: its ``tau_*`` are net of it, by
-Eq. (20) for the closed forms; ``tau_dcs_*`` are the interaction alone.
+``analyze`` is row 0 of the results table (:mod:`dualspin.results`) of the
+one-point batch of the design, solved by the one vectorised solver
+(:mod:`dualspin.core.solve`): for every mode, side by side, the paper's formula
+as published, the corrected closed form, the exact closed-loop root (loop only
+and net of passive and structural damping), the mode's verdict, and the loop's
+margins. The ``MODELS`` dictionary, also in the JSON, says which plant each
+number uses.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import batch
-from . import interaction as ix
 from .compensators import Controller, as_controller
+from .core import closedform as ix
+from .core import solve
+from .core.solve import exact_roots, is_stable
 from .margins import Margins, rigid_loop_margins
-from .roots import ModeRoot, closed_loop_eigenvalues, is_stable, mode_roots
+from .params import one_point
+from .results import evaluate_batch, row, verdict
 from .vehicle import DualSpinVehicle
 
 MODELS = {
     "tau_published_s": "closed form, Eq. 15/25 as printed, H from the Eq. 24 product plant",
     "tau_closed_form_s": "closed form, corrected first order, H from the Eq. 24 product plant",
-    "tau_exact_s": "exact root, coupled state-space plant (Eqs. 1-4 + hybrid-coordinate modes)",
+    "tau_exact_s": "exact root, coupled state-space plant (Eqs. 1-4 + hybrid-coordinate modes); nutation: the "
+                   "despin loop alone; a flexible mode: with its structural damping",
+    "tau_net_exact_s": "exact root of the same plant with passive damping and structural damping (net)",
+    "tau_net_closed_form_s": "corrected closed form combined with passive / structural damping by Eqs. 20-21",
     "tau_exact_eq24_s": "exact root, the paper's Eq. 24 product-of-dipoles plant",
+    "stable": "net: the exact root with every damping source in the left half plane",
+    "verdict": "loop_effect = sign of the loop's contribution to the exact net root's real part (loop on "
+               "vs loop open); gain advice from the exact root locus at the design gain",
     "loop": "margins of the rigid-body loop H(s) = G(s)/(Izz_payload s^2); "
-            "closed_loop_stable from every root of the coupled closed loop",
+            "closed_loop_stable from every root of the coupled closed loop (net)",
     "sampled": "with controller.sample_time: exact z-domain roots of the Tustin controller with the plant "
                "discretised exactly under the zero-order hold (s = ln z / T), and the sampled closed form; "
                "the other sections are then the continuous-controller equivalent",
 }
 
-
-def composite_loop(vehicle: DualSpinVehicle, controller: Controller, s, exclude: int | None):
-    """H_k(s) = G(s) W'(s) / (Izz^P s^2 S'(s)): the loop without dipole ``exclude`` (Eq. 24 product)."""
-    s = np.asarray(s, complex)
-    return batch.composite_loop(batch.Batch.of(vehicle, controller), s.reshape(-1), exclude).reshape(s.shape)
+GAIN_STEP = 1e-3       # relative gain change for the slope of the exact root locus
 
 
 @dataclass(frozen=True)
 class ClosedForm:
-    """First-order interaction of one mode (Eqs. 13-17 / 25)."""
+    """First-order interaction of one mode (Eqs. 13-17 / 25), read from the mode's result row."""
 
     coupling: float          # r or rho
     omega: float             # omega_n or omega_f (rad/s)
     root_frequency: float    # |s_o| (rad/s)
     H: complex               # H(s_o) = A e^{j phi}
-    tau_published: float
+    tau_published: float     # the despin loop's (tau_dcs)
     tau_corrected: float
-
-    @classmethod
-    def from_arrays(cls, m: "batch.ModeArrays", i: int = 0) -> "ClosedForm":
-        """Point ``i`` of a mode's vectorised closed forms (:func:`dualspin.batch.closed_forms`)."""
-        return cls(float(m.coupling[i]), float(m.omega[i]), float(abs(ix.open_loop_root(m.coupling[i], m.omega[i]))),
-                   complex(m.H[i]), float(m.tau_published[i]), float(m.tau_corrected[i]))
 
     @property
     def gain(self) -> float:
@@ -89,129 +75,91 @@ class ClosedForm:
         return float(ix.m_function(self.gain_bar, self.phase))
 
 
-def _root_dict(s: complex | None):
-    return None if s is None else {"re": s.real, "im": s.imag}
+@dataclass(frozen=True)
+class ModeRoot:
+    """The exact closed-loop root of one mode and how it was identified."""
+
+    name: str
+    root: complex              # upper half plane
+    method: str                # :data:`dualspin.core.solve.METHOD_NAMES`
+    separation: float          # distance to the nearest other closed-loop root / |root|
+    eigen_mismatch: float      # |root - nearest eigenvalue| / |root|
+
+    @property
+    def tau(self) -> float:
+        """-1/Re(root); inf for an undamped root."""
+        return _tau(self.root)
+
+    @property
+    def damping_ratio(self) -> float:
+        """-Re(root)/|root|."""
+        return -self.root.real / abs(self.root)
+
+
+def _tau(s: complex) -> float:
+    return float(solve.tau_of_root(s))
 
 
 @dataclass(frozen=True)
-class NutationResult:
-    """Nutation-mode interaction: closed forms, exact root, passive damping (Eqs. 11-23)."""
+class ModeResult:
+    """One mode's results: its row of the results table and its verdict."""
 
-    closed_form: ClosedForm
-    exact: ModeRoot                     # despin loop only
-    exact_eq24: ModeRoot
-    with_passive: ModeRoot | None       # exact root with the equivalent passive damper
-    tau_passive: float | None
-    gyrostat: bool
+    name: str
+    data: dict = field(repr=False)
+    verdict: dict = field(repr=False)
+    closed_form: ClosedForm = field(repr=False)
+    exact: ModeRoot = field(repr=False)          # the loop-only root (nutation) / with structural damping (mode)
+    net: ModeRoot = field(repr=False)            # the net root
 
     @property
     def tau_exact(self) -> float:
-        return self.exact.tau
+        return self.data["tau_exact_s"]
+
+    @property
+    def damping_ratio_exact(self) -> float:
+        return self.data["damping_ratio_exact"]
+
+    @property
+    def tau_net_exact(self) -> float:
+        return self.data["tau_net_exact_s"]
+
+    @property
+    def damping_ratio_net_exact(self) -> float:
+        return self.data["damping_ratio_net_exact"]
+
+    @property
+    def stable(self) -> bool:
+        return self.data["stable"]
+
+    def to_dict(self) -> dict:
+        return {**self.data, "verdict": self.verdict}
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}({self.name}: tau_exact {self.tau_exact:.6g} s, damping "
+                f"{100 * self.damping_ratio_net_exact:.4g} % net, {'stable' if self.stable else 'UNSTABLE'}, "
+                f"loop {self.verdict['loop_effect']})")
+
+
+class NutationResult(ModeResult):
+    """Nutation-mode interaction: closed forms, exact root, passive damping (Eqs. 11-23)."""
 
     @property
     def tau_net(self) -> float:
         """Eq. (21) on the corrected closed form (tau_dcs alone without passive damping)."""
-        if self.tau_passive is None:
-            return self.closed_form.tau_corrected
-        return float(ix.tau_net(self.closed_form.tau_corrected, self.tau_passive))
-
-    @property
-    def final_root(self) -> ModeRoot:
-        return self.with_passive or self.exact
-
-    @property
-    def stable(self) -> bool:
-        return is_stable([self.final_root.root])
-
-    def to_dict(self) -> dict:
-        cf = self.closed_form
-        A_bar, phi = cf.gain_bar, cf.phase
-        return {
-            "r": cf.coupling,
-            "frequency_rad_s": cf.omega,
-            "root_frequency_rad_s": cf.root_frequency,
-            "gain": cf.gain,
-            "gain_bar": A_bar,
-            "phase_deg": math.degrees(phi),
-            "M": cf.M,
-            "phase_stabilizes": bool(ix.phase_stabilizes(phi)),
-            "tau_published_s": cf.tau_published,
-            "tau_closed_form_s": cf.tau_corrected,
-            "tau_high_gain_s": float(ix.tau_high_gain(cf.coupling, cf.omega, A_bar, phi)),
-            "tau_low_gain_s": float(ix.tau_low_gain(cf.coupling, cf.omega, A_bar, phi)),
-            "tau_exact_s": self.exact.tau,
-            "tau_exact_eq24_s": self.exact_eq24.tau,
-            "damping_ratio_published": float(ix.damping_ratio(cf.tau_published, cf.omega)),
-            "damping_ratio_closed_form": float(ix.damping_ratio(cf.tau_corrected, cf.root_frequency)),
-            "damping_ratio_exact": self.exact.damping_ratio,
-            "root": _root_dict(self.exact.root),
-            "root_identification": self.exact.method,
-            "root_separation": self.exact.separation,
-            "tau_passive_s": self.tau_passive,
-            "tau_net_s": self.tau_net,
-            "tau_net_exact_s": self.final_root.tau,
-            "gyrostat": self.gyrostat,
-            "gyrostat_condition_met": (bool(ix.gyrostat_stable(cf.tau_corrected, self.tau_passive))
-                                       if self.tau_passive is not None else None),
-            "stable": self.stable,
-        }
+        return self.data["tau_net_s"]
 
 
-@dataclass(frozen=True)
-class FlexModeResult:
+class FlexModeResult(ModeResult):
     """One flexible mode's interaction (Eqs. 24-25) with structural damping by Eq. (20)."""
 
-    frequency_hz: float
-    zeta: float
-    closed_form: ClosedForm
-    exact: ModeRoot
-    exact_eq24: ModeRoot
-
     @property
-    def tau_structural(self) -> float:
-        cf = self.closed_form
-        return float(ix.structural_tau(cf.coupling, cf.omega, self.zeta))
-
-    def _net(self, tau):
-        return float(ix.tau_net(tau, self.tau_structural))
-
-    @property
-    def stable(self) -> bool:
-        return is_stable([self.exact.root])
-
-    def to_dict(self) -> dict:
-        cf = self.closed_form
-        tp, tc = self._net(cf.tau_published), self._net(cf.tau_corrected)
-        return {
-            "frequency_hz": self.frequency_hz,
-            "rho": cf.coupling,
-            "zeta_structural": self.zeta,
-            "root_frequency_rad_s": cf.root_frequency,
-            "gain": cf.gain,
-            "gain_bar": cf.gain_bar,
-            "phase_deg": math.degrees(cf.phase),
-            "M": cf.M,
-            "phase_stabilizes": bool(ix.phase_stabilizes(cf.phase)),
-            "tau_dcs_published_s": cf.tau_published,
-            "tau_dcs_closed_form_s": cf.tau_corrected,
-            "tau_structural_s": self.tau_structural,
-            "tau_published_s": tp,
-            "tau_closed_form_s": tc,
-            "tau_exact_s": self.exact.tau,
-            "tau_exact_eq24_s": self.exact_eq24.tau,
-            "damping_ratio_published": float(ix.damping_ratio(tp, cf.omega)),
-            "damping_ratio_closed_form": float(ix.damping_ratio(tc, cf.root_frequency)),
-            "damping_ratio_exact": self.exact.damping_ratio,
-            "root": _root_dict(self.exact.root),
-            "root_identification": self.exact.method,
-            "root_separation": self.exact.separation,
-            "stable": self.stable,
-        }
+    def frequency_hz(self) -> float:
+        return self.data["frequency_hz"]
 
 
 @dataclass(frozen=True)
 class LoopResult:
-    """Closed-loop stability (every root) and rigid-body loop margins."""
+    """Closed-loop stability (every root, net) and rigid-body loop margins."""
 
     eigenvalues: np.ndarray
     margins: Margins
@@ -237,15 +185,20 @@ class LoopResult:
 
 @dataclass(frozen=True)
 class Analysis:
-    """Result of :func:`analyze`; ``to_dict()`` gives the JSON object of ``design.md``."""
+    """Result of :func:`analyze`; ``to_dict()`` gives the JSON object of the contract."""
 
-    vehicle: DualSpinVehicle
-    controller: Controller
+    vehicle: DualSpinVehicle = field(repr=False)
+    controller: Controller = field(repr=False)
     nutation: NutationResult | None
     flex_modes: list[FlexModeResult]
-    loop: LoopResult
+    loop: LoopResult = field(repr=False)
     name: str = ""
-    sampled: dict | None = None       # z-domain results of a sampled-data controller (dualspin.sampled)
+    sampled: dict | None = field(default=None, repr=False)   # z-domain results of a digital controller
+    columns: dict = field(default_factory=dict, repr=False)   # the one-point results table
+
+    @property
+    def modes(self) -> list[ModeResult]:
+        return ([self.nutation] if self.nutation else []) + list(self.flex_modes)
 
     def to_dict(self) -> dict:
         return {
@@ -258,30 +211,98 @@ class Analysis:
         }
 
 
+def _mode_root(r, i=0) -> ModeRoot:
+    sep = float(r.separation[i]) if r.separation is not None else math.nan
+    mism = float(r.eigen_mismatch[i]) if r.eigen_mismatch is not None else math.nan
+    return ModeRoot(r.name, complex(r.root[i]), solve.METHOD_NAMES[int(r.method[i])], sep, mism)
+
+
+def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
+    """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain (central difference
+    on the one solver, the loop gain scaled by 1 -+ ``step``)."""
+    two = b.take(np.array([0, 0]))
+    k = np.array([1.0 - step, 1.0 + step])
+    two = replace(two, num=[np.asarray(x) * k for x in two.num])
+    cols, _ = evaluate_batch(two)
+    names = [c[:-len(".net_root_re")] for c in cols if c.endswith(".net_root_re")]
+    dl = math.log((1 + step) / (1 - step))
+    return [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]
+
+
 def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
-    """Closed forms and exact roots for nutation and every flexible mode, and the loop margins."""
+    """Closed forms, exact roots and verdicts for nutation and every flexible mode, and the loop margins.
+
+    Parameters
+    ----------
+    vehicle : DualSpinVehicle
+        Mass properties, rotor spin, flexible modes and passive damping (SI).
+    controller : Controller or python-control system
+        The despin controller G(s), T_z = -G(s) theta_z.
+    name : str
+        A label carried into the result.
+
+    Returns
+    -------
+    Analysis
+        ``nutation`` (None for a single-axis body) and ``flex_modes`` results, each with the
+        published Eq. (15)/(25), the corrected closed form, the exact root (loop-only and net) and
+        a verdict; ``loop`` with the closed-loop stability and the rigid-loop margins; ``sampled``
+        for a digital controller. ``to_dict()`` is the ``analyze --json`` object.
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> round(dualspin.analyze(d.vehicle, d.controller).nutation.tau_exact, 1)
+    131.0
+    """
     c = as_controller(controller)
     v = vehicle
-    eig_np = closed_loop_eigenvalues(v, c, passive=False)
-    exact = mode_roots(v, c, "coupled", passive=False, eigenvalues=eig_np)
-    exact24 = mode_roots(v, c, "eq24", passive=False)
-    if v.passive is not None and v.has_nutation:
-        eig = closed_loop_eigenvalues(v, c, passive=True)
-        with_p = mode_roots(v, c, "coupled", passive=True, eigenvalues=eig)[0]
-    else:
-        eig, with_p = eig_np, None
-    cfs = [ClosedForm.from_arrays(m) for m in batch.closed_forms(batch.Batch.of(v, c))]
-    k = 0
-    nut = None
-    if v.has_nutation:
-        nut = NutationResult(cfs[0], exact[0], exact24[0], with_p,
-                             v.passive.time_constant if v.passive else None, v.is_gyrostat)
-        k = 1
-    flex = [FlexModeResult(m.frequency, m.zeta, cfs[k + i], exact[k + i], exact24[k + i])
-            for i, m in enumerate(v.flex_modes)]
-    loop = LoopResult(eig, rigid_loop_margins(v.Izz_payload, c))
+    b = one_point(v, c)
+    cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=True)
+    slopes = gain_slopes(b)
+    names = [r.name for r in loop]
+    results = []
+    for k, nm in enumerate(names):
+        d = row(cols, nm)
+        lr, nr = _mode_root(loop[k]), _mode_root(net[k]) if net is not None else _mode_root(loop[k])
+        d["root_separation"] = lr.separation
+        is_nut = nm == "nutation"
+        if is_nut:
+            d["gyrostat"] = v.is_gyrostat
+            if v.passive is None:
+                d["tau_passive_s"] = None
+                d["gyrostat_condition_met"] = None
+        cf = ClosedForm(d["r" if is_nut else "rho"], d["frequency_rad_s"] if is_nut else 2 * math.pi * d["frequency_hz"],
+                        d["root_frequency_rad_s"], complex(d["gain"] * np.exp(1j * math.radians(d["phase_deg"]))),
+                        d["tau_published_s"] if is_nut else d["tau_dcs_published_s"],
+                        d["tau_closed_form_s"] if is_nut else d["tau_dcs_closed_form_s"])
+        vd = verdict(d, "r" if is_nut else "rho", slopes[k])
+        results.append((NutationResult if is_nut else FlexModeResult)(nm, d, vd, cf, lr, nr))
+    nut = results[0] if v.has_nutation else None
+    flex = results[1:] if v.has_nutation else results
+    eig = solve.closed_loop_eigenvalues(b, passive=True)[0]
+    lp = LoopResult(eig, rigid_loop_margins(v.Izz_payload, c))
     sampled = None
     if c.sampling is not None:
         from .sampled import analyze_sampled
-        sampled = analyze_sampled(v, c, [m.tau for m in exact])
-    return Analysis(v, c, nut, flex, loop, name, sampled)
+        sampled = analyze_sampled(v, c, [(r.tau_exact, r.tau_net_exact) for r in results])
+    return Analysis(v, c, nut, flex, lp, name, sampled, cols)
+
+
+def closed_loop_eigenvalues(vehicle: DualSpinVehicle, controller, passive: bool = True) -> np.ndarray:
+    """All closed-loop roots of the state-space loop (Eqs. 1-4 + modes + controller) of one design,
+    a delay by its Pade approximant refined on the exact equation (:func:`dualspin.core.solve.closed_loop_eigenvalues`)."""
+    return solve.closed_loop_eigenvalues(one_point(vehicle, as_controller(controller)), passive)[0]
+
+
+def mode_roots(vehicle: DualSpinVehicle, controller, model: str = "coupled", passive: bool = True,
+               force_continuation: bool = False) -> list[ModeRoot]:
+    """Exact closed-loop root of every mode (nutation first, then each flexible mode) of one design:
+    the N = 1 case of :func:`dualspin.core.solve.exact_roots`. ``model`` is ``"coupled"`` (the
+    state-space plant) or ``"eq24"`` (the paper's product of dipoles)."""
+    b = one_point(vehicle, as_controller(controller))
+    passive = passive and b.has_passive
+    eig = solve.closed_loop_eigenvalues(b, passive) if model == "coupled" else None
+    rs = exact_roots(b, passive=passive, model=model, eigenvalues=eig, force_fallback=force_continuation)
+    return [_mode_root(r) for r in rs]

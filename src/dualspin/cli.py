@@ -149,7 +149,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_montecarlo(args) -> int:
     from . import montecarlo as mc
-    from .batch import parameter_kind
+    from .params import parameter_kind
     from .config import load
     from .progress import Progress
     from .units import si_unit
@@ -200,7 +200,7 @@ def cmd_simulate(args) -> int:
         mode_amplitude=args.mode_amplitude, controller=not args.open_loop,
         rtol=args.rtol, atol=args.atol)
     if opt.model == "nonlinear" and d.vehicle.has_nutation:
-        from . import nonlinear
+        from .core import nonlinear
         cache = Path(nonlinear.__file__).parent / "__pycache__"
         if not list(cache.glob("nonlinear.integrate-*.nbi")):
             print("dualspin: compiling the nonlinear model (first run only, about 15 s)", file=sys.stderr)
@@ -252,7 +252,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .batch import parameter_kind
+    from .params import parameter_kind
     from .config import load
     from .progress import Progress
     from .report import render_html

@@ -31,6 +31,7 @@ from functools import cached_property
 import control
 import numpy as np
 
+from .core.controller import PADE_ORDER, stage_coefficients
 from .errors import ControllerError
 
 # type -> {key: kind}, the parameter kinds used by config parsing
@@ -59,50 +60,6 @@ def _zeta(p: dict, k: str, key: str) -> float:
     if not (v >= 0 and math.isfinite(v)):
         raise ControllerError(f"damping ratio must be >= 0, got {v!r}", f"{key}.{k}")
     return v
-
-
-def stage_coefficients(stype: str, p: dict) -> tuple[list, list]:
-    """Numerator and denominator coefficients (highest power first) of a rational stage.
-
-    No validation; every parameter may be a float or an array (a batch of
-    designs), and so is every coefficient returned. ``tf`` takes lists.
-    """
-    if stype == "lead":
-        return [p["tau"], 1.0], [1.0]
-    if stype == "leadlag":
-        return [p["tau1"], 1.0], [p["tau2"], 1.0]
-    if stype == "integral":
-        return [1.0, p["omega"]], [1.0, 0.0]
-    if stype == "lowpass1":
-        return [p["omega"]], [1.0, p["omega"]]
-    if stype == "lowpass2":
-        w, z = p["omega"], p["zeta"]
-        return [w * w], [1.0, 2 * z * w, w * w]
-    if stype == "biquad":
-        wn, zn, wd, zd = p["omega_num"], p["zeta_num"], p["omega_den"], p["zeta_den"]
-        k = wd * wd / (wn * wn)
-        return [k, k * 2 * zn * wn, k * wn * wn], [1.0, 2 * zd * wd, wd * wd]
-    if stype == "tf":
-        return list(p["num"]), list(p["den"])
-    raise ControllerError(
-        f"unknown stage type {stype!r}; expected one of {', '.join(STAGE_KEYS)}", "type")
-
-
-def poly_mul(a: list, b: list) -> list:
-    """Product of two polynomials given as coefficient lists (entries may be arrays)."""
-    out = [0.0] * (len(a) + len(b) - 1)
-    for i, x in enumerate(a):
-        for j, y in enumerate(b):
-            out[i + j] = out[i + j] + x * y
-    return out
-
-
-def horner(coefs: list, s):
-    """Polynomial (coefficient list, highest first; entries scalars, arrays or dual numbers) at ``s``."""
-    p = coefs[0] + 0 * s
-    for c in coefs[1:]:
-        p = p * s + c
-    return p
 
 
 def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
@@ -214,7 +171,7 @@ class Controller:
         """The rational part of G(s) as a python-control TransferFunction (no delay)."""
         return control.tf(self.num, self.den)
 
-    def pade_tf(self, order: int = 8) -> control.TransferFunction:
+    def pade_tf(self, order: int = PADE_ORDER) -> control.TransferFunction:
         """G(s) with the delay replaced by its Pade approximant of ``order``."""
         if self.delay == 0:
             return self.tf

@@ -26,17 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
-from .batch import (
-    closed_forms,
-    closed_loop_matrices,
-    design_parameters,
-    exact_roots,
-    make_batch,
-    parameter_kind,
-)
+from .core.margins import batch_margins
+from .core.solve import closed_forms, closed_loop_eigenvalues, exact_roots
+from .params import design_parameters, make_batch, parameter_kind
 from .config import Design, design_from_dict, get_path, set_path
 from .errors import ConfigError
-from .margins import batch_margins
 from .units import cli_quantity, ureg
 
 OBJECTIVES = ("nutation", "flex", "all")
@@ -183,8 +177,7 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         obj = -np.min(flex, axis=0)
     else:
         obj = -np.min([zeta[n] for n in names], axis=0)
-    A = closed_loop_matrices(b, passive=True)
-    lam = np.linalg.eigvals(A)
+    lam = closed_loop_eigenvalues(b, passive=True)
     unstable = np.max(lam.real, axis=1) >= 0
     gm, pm, wc = batch_margins(b.num, b.den, b.delay, b.plant.Izz)
     viol = np.where(unstable | bad, 1.0, 0.0)

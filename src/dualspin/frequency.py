@@ -15,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .batch import closed_forms, exact_roots, make_batch
+from .core.solve import closed_forms, exact_roots
 from .compensators import as_controller
 from .config import Design
 from .margins import Margins, rigid_loop_margins
+from .params import design_parameters, make_batch, parameter_kind
 from .plant import plant_tf
 
 
@@ -64,8 +65,6 @@ class RootLocus:
 
 def root_locus(design: Design, key: str = "controller.gain", factors=(0.1, 10.0), n: int = 81) -> RootLocus:
     """Roots of every mode as ``key`` goes from factors[0] to factors[1] times its nominal value."""
-    from .batch import design_parameters, parameter_kind
-
     kind = parameter_kind(design, key)
     nominal = design_parameters(design)[key]
     values = nominal * np.geomspace(factors[0], factors[1], n) if nominal else np.linspace(0, 1, n)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .batch import make_batch, parameter_kind
+from .params import make_batch, parameter_kind
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map

@@ -174,7 +174,7 @@ FIG3_PHASES = (190.0, 220.0, 250.0, 270.0, 300.0, 330.0, 90.0, 160.0)
 
 def fig3_data(rows=None) -> dict:
     """M(A-bar, phi) curves against A-bar for several phases (Fig. 3) and the examples' operating points."""
-    from . import interaction as ix
+    from .core import closedform as ix
 
     a = np.logspace(-2, 2, 400)
     curves = {p: (a, ix.m_function(a, np.radians(p))) for p in FIG3_PHASES}

@@ -15,7 +15,7 @@ import math
 
 from . import __version__, plots
 from .analysis import MODELS
-from .batch import design_parameters, parameter_kind
+from .params import design_parameters, parameter_kind
 from .units import si_unit
 from .vehicle import SLUG_FT2
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interaction as ix
+from .core import closedform as ix
 from .analysis import Analysis, analyze
 from .config import Design
 from .frequency import LoopResponse, RootLocus, loop_response, root_locus

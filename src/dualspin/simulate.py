@@ -22,12 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from .batch import Batch, closed_loop_matrices, controller_matrices
 from .config import Design
-from .decay import DecayFit, fit_decay
+from .core.charfn import Batch
+from .core.fit import DecayFit, fit_decay
+from .core.solve import closed_loop_eigenvalues, closed_loop_matrices, controller_matrices
 from .errors import ConfigError
+from .params import one_point
 from .plant import state_names
-from .roots import closed_loop_eigenvalues
 
 MODELS = ("linear", "nonlinear")
 DEFAULT_NUTATION_RATE = 0.005      # rad/s, the issue's initial transverse rate
@@ -186,8 +187,8 @@ def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
     opt.validate()
     v, c = design.vehicle, design.controller
     warn = _warn_sensor(design, opt)
-    b = Batch.of(v, c)
-    eig = closed_loop_eigenvalues(v, c, passive=True)
+    b = one_point(v, c)
+    eig = closed_loop_eigenvalues(b, passive=True)[0]
     t = _grid(design, opt, eig)
     if c.sampling is not None:
         res = (_nonlinear_sampled(design, b, opt, float(t[-1])) if opt.model == "nonlinear" and v.has_nutation
@@ -225,7 +226,8 @@ def _linear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions) -> SimResu
     n, k, m = len(names), Cc.size, len(v.flex_modes)
     iz = names.index("theta_z")
     if not opt.controller:   # open loop: zero the feedback terms
-        from .plant import plant_params, state_matrices
+        from .core.plant import state_matrices
+        from .plant import plant_params
         Ap, _, _ = state_matrices(plant_params(v, passive=True))
         A = A.copy()
         A[:n, :] = 0.0
@@ -288,8 +290,10 @@ def _linear_result(v, names, t, X, torque, extra) -> SimResult:
 def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     """The digital loop: the plant (linear, exact under the hold) between samples, the Tustin
     controller at each sample, its output held after the computation delay."""
-    from .plant import plant_params, state_matrices
-    from .sampled import _gammas, check_nyquist, discrete_controller
+    from .core.plant import state_matrices
+    from .core.sampled import _gammas
+    from .plant import plant_params
+    from .sampled import check_nyquist, discrete_controller
 
     v, c = design.vehicle, design.controller
     smp = c.sampling
@@ -338,7 +342,7 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
 
 
 def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None) -> SimResult:
-    from . import nonlinear as nl
+    from .core import nonlinear as nl
 
     v = design.vehicle
     Ac, Cc, Dc = controller_matrices(b)
@@ -383,7 +387,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
 def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: float) -> SimResult:
     """The nonlinear vehicle with the digital loop: the sensed azimuth sampled every T, the Tustin
     controller updated, its output held on the motor after the computation delay."""
-    from . import nonlinear as nl
+    from .core import nonlinear as nl
     from .sampled import check_nyquist, discrete_controller
 
     v, c = design.vehicle, design.controller

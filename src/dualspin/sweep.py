@@ -8,8 +8,10 @@ size, on a thread pool (numpy releases the GIL) or a Dask cluster
 chunk holds whole runs along it and stability boundaries (sign changes of a
 damping ratio along the first key) are found while streaming.
 
-Result columns carry the names of ``analyze --json`` flattened with dots
-(``nutation.tau_exact_s``, ``flex_modes.0.damping_ratio_exact``).
+Result columns are those of the one results table (:mod:`dualspin.results`), named
+as in ``analyze --json`` and flattened with dots (``nutation.tau_exact_s``,
+``flex_modes.0.damping_ratio_net_exact``); boundaries are found for the loop-only
+and the net damping columns.
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interaction as ix
-from .batch import closed_forms, exact_roots, make_batch, parameter_kind
+from .params import make_batch, parameter_kind
+from .results import evaluate_batch, stability_columns
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
@@ -70,66 +72,14 @@ def parse_vary(design: Design, text: str) -> Axis:
     return Axis(key, kind, vals)
 
 
-def _mode_columns(prefix, m, root, root_p, exact, nutation) -> dict:
-    A = np.abs(m.H)
-    A_bar = ix.gain_bar(A, m.coupling)
-    rootf = m.s_o.imag
-    c = {}
-    if nutation:
-        c.update({"r": m.coupling, "frequency_rad_s": m.omega})
-        tp, tc = m.tau_published, m.tau_corrected
-        c_net = ix.tau_net(tc, m.tau_extra)
-    else:
-        c.update({"frequency_hz": m.omega / (2 * np.pi), "rho": m.coupling})
-        c.update({"tau_dcs_published_s": m.tau_published, "tau_dcs_closed_form_s": m.tau_corrected,
-                  "tau_structural_s": m.tau_extra})
-        tp, tc = ix.tau_net(m.tau_published, m.tau_extra), ix.tau_net(m.tau_corrected, m.tau_extra)
-        c_net = tc
-    c.update({"root_frequency_rad_s": rootf, "gain": A, "gain_bar": A_bar,
-              "phase_deg": np.mod(np.degrees(np.angle(m.H)), 360.0),
-              "M": m.M, "phase_stabilizes": m.H.imag < 0,   # sin(phi) < 0, Eq. 17
-              "tau_published_s": tp, "tau_closed_form_s": tc,
-              "damping_ratio_published": ix.damping_ratio(tp, m.omega),
-              "damping_ratio_closed_form": ix.damping_ratio(tc, rootf)})
-    if nutation:
-        c["tau_net_s"] = c_net
-    stable = c_net > 0
-    if exact:
-        s = root.root
-        with np.errstate(divide="ignore"):
-            c["tau_exact_s"] = np.where(np.abs(s.real) <= 1e-13 * np.abs(s), np.inf, -1.0 / s.real)
-        c["damping_ratio_exact"] = -s.real / np.abs(s)
-        c["root_re"], c["root_im"], c["root_method"] = s.real, s.imag, root.method
-        final = root_p.root if root_p is not None else s
-        if nutation and root_p is not None:
-            with np.errstate(divide="ignore"):
-                c["tau_net_exact_s"] = -1.0 / final.real
-        stable = final.real < -1e-12 * np.abs(final)
-    c["stable"] = stable
-    return {f"{prefix}.{k}": np.asarray(v) for k, v in c.items()}
-
-
 def evaluate(design: Design, values: dict, exact: bool = False, n: int | None = None,
              collect_invalid: bool = False) -> dict[str, np.ndarray]:
     """Result columns for the design points ``values`` (key -> SI array); ``exact`` adds the roots."""
     b = make_batch(design, values, n, collect_invalid=collect_invalid)
-    modes = closed_forms(b)
-    roots = exact_roots(b, modes) if exact else [None] * len(modes)
-    roots_p = [None] * len(modes)
-    if exact and b.has_passive and b.plant.nutation:
-        roots_p[0] = exact_roots(b, modes[:1], passive=True)[0]
-    out = {}
-    for m, r, rp in zip(modes, roots, roots_p):
-        out.update(_mode_columns(m.name, m, r, rp, exact, m.name == "nutation"))
+    out, _ = evaluate_batch(b, exact)
     if collect_invalid:
         out["valid"] = b.valid
     return out
-
-
-def stability_columns(columns) -> list[str]:
-    """The damping-ratio columns whose sign changes are stability boundaries."""
-    return [k for k in columns if k.endswith(("damping_ratio_exact", "damping_ratio_closed_form",
-                                              "damping_ratio_published"))]
 
 
 @dataclass

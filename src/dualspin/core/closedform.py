@@ -145,7 +145,7 @@ def structural_tau(coupling, omega, zeta):
     -zeta omega_f / (1 - rho). Infinite for zeta = 0. Combined with the
     interaction by Eq. (20), like a passive damper (Sec. IV).
     """
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         return (1.0 - np.asarray(coupling, float)) / (np.asarray(zeta, float) * np.asarray(omega, float))
 
 

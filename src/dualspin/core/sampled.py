@@ -1,0 +1,151 @@
+"""Sampled-data despin loop: the exact z-domain closed loop, its roots and the sampled closed form.
+
+The compensator G(s) is discretised by Tustin's rule (optionally prewarped)
+(the discrete controller matrices are given); its output drives a zero-order hold
+after a computation delay tau_d <= T. The plant (Eqs. 1-4 plus modes, the
+state matrices of :func:`dualspin.plant.state_matrices`) is discretised
+*exactly* under that hold:
+
+    x[k+1] = Phi x[k] + Gamma0 u[k] + Gamma1 u[k-1],
+    Phi = e^{AT}, Gamma0 = int_0^{T - tau_d} e^{As} ds B, Gamma1 = e^{A(T - tau_d)} int_0^{tau_d} e^{As} ds B.
+
+The closed-loop roots z map back to s = ln(z)/T. The nutation (or mode) root
+is identified by continuation in the coupling, as in continuous time: at zero
+coupling it is exactly e^{j omega T} of the uncoupled mode, and the eigenvalues
+are tracked as the coupling grows to its real value.
+
+The closed form extended to the sampled loop (derivation in
+``docs/sampled-data.md``): split the plant into the rest and the mode's dipole,
+P(s) = P_R(s) + c/(s^2 + w0^2), c = kappa/((1 - kappa) Izz^P), w0 = w/sqrt(1 - kappa)
+(kappa = r or rho). Under the hold the dipole's pulse transfer function has a
+pole at z_o = e^{j w0 T} with residue R; to first order
+
+    delta z = -R G_d(z_o) / (1 + G_d(z_o) P_Rd(z_o)),   s = ln(z_o + delta z) / T,
+
+which tends, as T -> 0, to delta s = -j (kappa/(1 - kappa)) w0 H/(2 (1 + H)), the
+corrected continuous form to first order in kappa.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from .closedform import structural_tau, tau_net
+from .plant import PlantParams, state_matrices
+
+
+def _gammas(A: np.ndarray, B: np.ndarray, T: float, tau_d: float):
+    """Phi, Gamma0, Gamma1 of the hold with computation delay (module docstring)."""
+    n = A.shape[0]
+
+    def phi_gamma(t):
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n] = A * t, B * t
+        E = expm(M)
+        return E[:n, :n], E[:n, n]
+
+    Phi, _ = phi_gamma(T)
+    P1, G0 = phi_gamma(T - tau_d)
+    _, Gd = phi_gamma(tau_d)
+    return Phi, G0, P1 @ Gd
+
+
+def closed_loop_z(p: PlantParams, ctrl, T: float, td: float) -> np.ndarray:
+    """Closed-loop transition matrix of [plant, u[k-1] (with a compute delay), controller] for the
+    discrete controller ``ctrl = (Ac, Bc, Cc, Dc)``, sample time ``T`` and computation delay ``td``."""
+    A, B, iz = state_matrices(p)
+    Phi, G0, G1 = _gammas(A, B, T, td)
+    n = A.shape[0]
+    Ac, Bc, Cc, Dc = ctrl
+    k = Ac.shape[0]
+    C = np.zeros(n)
+    C[iz] = 1.0
+    d = 1 if td > 0 else 0
+    N = n + d + k
+    M = np.zeros((N, N))
+    g_x = float(Dc[0, 0]) * C                            # g = Cc xc + Dc theta, u = -g
+    M[:n, :n] = Phi - np.outer(G0, g_x)
+    if k:
+        M[:n, n + d:] = -np.outer(G0, Cc[0])
+        M[n + d:, :n] = np.outer(Bc[:, 0], C)
+        M[n + d:, n + d:] = Ac
+    if d:
+        M[:n, n] = G1
+        M[n, :n] = -g_x
+        if k:
+            M[n, n + d:] = -Cc[0]
+    return M
+
+
+def _scaled(p: PlantParams, eps: float) -> PlantParams:
+    return p._replace(Ixz=p.Ixz * math.sqrt(eps), delta2=p.delta2 * eps)
+
+
+def z_roots(p: PlantParams, ctrl, T: float, td: float, starts: list, steps: int = 60):
+    """All closed-loop roots (s = ln z / T) and each mode's root by continuation in the coupling:
+    ``starts`` is [(name, z at zero coupling)], e.g. e^{j omega_n T} for nutation."""
+    lam = np.linalg.eigvals(closed_loop_z(p, ctrl, T, td))
+    modes = {}
+    for name, z0 in starts:
+        z = z0
+        for eps in np.linspace(0, 1, steps + 1)[1:]:
+            ev = np.linalg.eigvals(closed_loop_z(_scaled(p, eps), ctrl, T, td))
+            z = ev[np.argmin(np.abs(ev - z))]
+        modes[name] = complex(np.log(z) / T)
+    return np.log(lam.astype(complex)) / T, modes
+
+
+def uncoupled_starts(p: PlantParams, T: float) -> list:
+    """Each mode's closed-loop z root at zero coupling: e^{s T} of its uncoupled root."""
+    starts = []
+    if p.nutation:
+        starts.append(("nutation", np.exp(1j * float(p.omega_n) * T)))
+    for i in range(len(p.delta2)):
+        w, z = float(p.omega_f[i]), float(p.zeta[i])
+        starts.append((f"flex_modes.{i}", np.exp((-z * w + 1j * w * math.sqrt(1 - z * z)) * T)))
+    return starts
+
+
+def _pulse(A, B, C, T, td, z):
+    """Pulse transfer function C (zI - Phi)^-1 (Gamma0 + Gamma1 / z) of (A, B, C) under the delayed hold."""
+    Phi, G0, G1 = _gammas(A, B, T, td)
+    return complex(C @ np.linalg.solve(z * np.eye(A.shape[0]) - Phi, G0 + G1 / z))
+
+
+def sampled_closed_form(p: PlantParams, ctrl, T: float, td: float, mode: int) -> float:
+    """First-order time constant of mode ``mode`` (0 is nutation on a dual-spin vehicle) of the sampled
+    loop (module docstring), structural damping of a flexible mode added by Eq. (20)."""
+    if p.nutation and mode == 0:
+        kappa, w, zeta = float(p.r), float(p.omega_n), 0.0
+        rest = p._replace(Ixz=p.Ixz * 0.0)
+    else:
+        i = mode - (1 if p.nutation else 0)
+        kappa, w, zeta = float(p.rho[i]), float(p.omega_f[i]), float(p.zeta[i])
+        d2 = p.delta2.copy()
+        d2[i] = 0.0
+        rest = p._replace(delta2=d2)
+    if kappa == 0:
+        return math.inf
+    w0 = w / math.sqrt(1 - kappa)
+    c = kappa / ((1 - kappa) * float(p.Izz))
+    zo = np.exp(1j * w0 * T)
+    # residue of the dipole's pulse transfer function at z_o
+    Ad, Bd, Cd = np.array([[0.0, 1.0], [-w0 * w0, 0.0]]), np.array([0.0, c]), np.array([1.0, 0.0])
+    Phi, G0, G1 = _gammas(Ad, Bd, T, td)
+    ev, V = np.linalg.eig(Phi)
+    k = int(np.argmin(np.abs(ev - zo)))
+    Wl = np.linalg.inv(V)
+    R = complex((Cd @ V[:, k]) * (Wl[k] @ (G0 + G1 / zo)))
+    A, B, iz = state_matrices(rest)
+    C = np.zeros(A.shape[0])
+    C[iz] = 1.0
+    PR = _pulse(A, B, C, T, td, zo)
+    Ac, Bc, Cc, Dc = ctrl
+    G = complex((Cc @ np.linalg.solve(zo * np.eye(Ac.shape[0]) - Ac, Bc) + Dc)[0, 0]) if Ac.shape[0] else complex(Dc[0, 0])
+    dz = -R * G / (1 + G * PR)
+    s = np.log(zo + dz) / T
+    tau = -1.0 / s.real if s.real != 0 else math.inf
+    return float(tau_net(tau, structural_tau(kappa, w, zeta))) if zeta else float(tau)

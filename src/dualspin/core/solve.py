@@ -1,0 +1,374 @@
+"""The one root solver: closed forms, exact closed-loop roots and their identification, for N designs.
+
+For a :class:`~dualspin.core.charfn.Batch` of N designs:
+
+* :func:`closed_forms` evaluates Eqs. (12)-(25) for every mode (the seeds);
+* :func:`exact_roots` finds the exact closed-loop root of every mode, seeded
+  by the corrected first-order root and refined by Newton on the
+  characteristic function Phi (analytic derivative by dual numbers). Where
+  Newton fails, lands farther from its seed than the first-order shift itself,
+  loses most of the mode's frequency, or finds two modes' roots close
+  together, the point falls back to **continuation in the coupling**: at
+  eps = 0 each mode's root is exactly its uncoupled root, whatever the loop
+  does, and the path eps: 0 -> 1 is followed by a tangent predictor and a
+  Newton corrector (vectorised with 32, then 128, then 512 fixed steps, then
+  adaptive steps per point, each step accepted only if Newton converges and its
+  correction is small against the step, so the path cannot jump to a
+  neighbouring root). The end point is confirmed on the eigenvalues of the
+  closed-loop state matrices; if that fails the nearest eigenvalue is taken and
+  the method code says so. A single design (``analyze``) is the case N = 1.
+* :func:`closed_loop_eigenvalues`: every closed-loop root (a transport delay by
+  its Pade approximant, refined by Newton on the exact transcendental Phi);
+* :func:`open_loop_roots`: each mode's root with the loop open (the plant
+  alone, passive damping included), the reference of the loop's effect.
+
+Method codes per point and mode: 0 Newton from the closed form,
+1 continuation confirmed by eigenvalues, 2 nearest eigenvalue to the seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import closedform as ix
+from .charfn import Batch, characteristic, composite_loop
+from .controller import PADE_ORDER, canonical_matrices
+from .plant import state_matrices
+
+NEWTON, CONTINUATION, NEAREST = 0, 1, 2
+METHOD_NAMES = {NEWTON: "newton from the closed form", CONTINUATION: "continuation in the coupling",
+                NEAREST: "nearest eigenvalue (continuation failed)"}
+
+
+# --- closed forms (the seeds) ------------------------------------------------------------------
+
+@dataclass
+class ModeArrays:
+    """Closed forms of one mode over the batch (arrays of N)."""
+
+    name: str
+    coupling: np.ndarray
+    omega: np.ndarray
+    H: np.ndarray
+    s_o: np.ndarray              # open-loop root j omega / sqrt(1 - coupling), Eq. 12
+    uncoupled: np.ndarray        # root at zero coupling (continuation start)
+    seed: np.ndarray             # corrected first-order closed-loop root (+ structural shift)
+    M: np.ndarray                # M(A-bar, phi), Eq. 17
+    tau_published: np.ndarray
+    tau_corrected: np.ndarray
+    tau_extra: np.ndarray        # structural (flex) or passive (nutation) time constant, inf if none
+    zeta: np.ndarray             # structural damping ratio (0 for nutation)
+
+    @property
+    def is_nutation(self) -> bool:
+        return self.name == "nutation"
+
+
+def closed_forms(b: Batch) -> list[ModeArrays]:
+    """Eqs. (12)-(25) for nutation (if any) and each flexible mode, vectorised over the batch."""
+    p = b.plant
+    modes = []
+    specs = []
+    if p.nutation:
+        with np.errstate(divide="ignore"):
+            tp = np.broadcast_to(1.0 / p.sigma, (b.n,)) if b.has_passive else np.full(b.n, np.inf)
+        specs.append(("nutation", p.r, p.omega_n, np.zeros(b.n), tp))
+    for i in range(len(p.delta2)):
+        rho = p.rho[i]
+        specs.append((f"flex_modes.{i}", rho, p.omega_f[i], p.zeta[i],
+                      ix.structural_tau(rho, p.omega_f[i], p.zeta[i])))
+    for k, (name, cpl, w, zeta, extra) in enumerate(specs):
+        cpl, w = np.broadcast_to(cpl, (b.n,)), np.broadcast_to(w, (b.n,))
+        zeta = np.broadcast_to(zeta, (b.n,))
+        so = ix.open_loop_root(cpl, w)
+        H = composite_loop(b, so, k)
+        M = ix.m_from_loop(H, cpl)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ds = ix.root_shift(cpl, w, H)
+        unc = -zeta * w + 1j * w * np.sqrt(1 - zeta**2)
+        seed = so + np.nan_to_num(ds)
+        if name != "nutation":  # structural damping shifts the open-loop root by -zeta w/(1 - rho)
+            seed = seed - zeta * w / (1 - cpl)
+        modes.append(ModeArrays(name, cpl, w, H, so, unc, seed, M, ix.tau_published_from_m(cpl, w, M),
+                                ix.tau_corrected_from_m(cpl, w, M), np.broadcast_to(extra, (b.n,)), zeta))
+    return modes
+
+
+# --- Newton and continuation -------------------------------------------------------------------
+
+def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, tol=1e-13,
+           return_iterations=False):
+    """Vectorised Newton on Phi from ``s0``; returns (roots, converged mask[, iterations])."""
+    s = np.array(s0, complex)
+    conv = np.zeros(s.shape, bool)
+    active = np.ones(s.shape, bool)
+    its = np.zeros(s.shape, int)
+    sub, idx = b, np.arange(s.size)
+    for _ in range(maxiter):
+        if active.sum() < 0.5 * idx.size:
+            keep = active[idx]
+            idx = idx[keep]
+            sub = sub.take(np.nonzero(keep)[0])
+        eps_ = eps[idx] if np.ndim(eps) else eps
+        if idx.size == 0:
+            break
+        f = characteristic(sub, s[idx], eps_, model, passive)
+        with np.errstate(all="ignore"):
+            ds = f.v / f.d
+        s[idx] -= np.where(active[idx], ds, 0)
+        its[idx] += active[idx]
+        with np.errstate(invalid="ignore"):
+            done = np.abs(ds) <= tol * np.abs(s[idx])
+        bad = ~np.isfinite(s[idx])
+        conv[idx[done & ~bad & active[idx]]] = True
+        active[idx[done | bad]] = False
+        if not active.any():
+            break
+    return (s, conv, its) if return_iterations else (s, conv)
+
+
+def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6):
+    """dPhi/deps by central differences (Phi is polynomial in eps)."""
+    return (characteristic(b, s, eps + de, model, passive).v - characteristic(b, s, eps - de, model, passive).v) / (2 * de)
+
+
+def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
+    """Vectorised continuation in the coupling eps: 0 -> 1 in ``steps`` fixed steps,
+    tangent predictor and Newton corrector; returns (roots, ok mask)."""
+    s = np.array(s_start, complex)
+    ok = np.ones(s.shape, bool)
+    h = 1.0 / steps
+    for k in range(steps):
+        eps = k * h
+        f = characteristic(b, s, eps, model, passive)
+        with np.errstate(all="ignore"):
+            pred = s - h * _eps_derivative(b, s, eps, model, passive) / f.d
+        new, conv = newton(b, pred, model, passive, eps + h, maxiter=20)
+        with np.errstate(invalid="ignore"):
+            small = np.abs(new - pred) <= 0.3 * np.abs(new - s) + 1e-10 * np.abs(s)
+        ok &= conv & small
+        s = np.where(conv, new, s)
+    return s, ok
+
+
+def adaptive_continuation(one: Batch, s0: complex, model="coupled", passive=False, h0: float = 0.05,
+                          h_min: float = 1e-9, max_steps: int = 5000) -> tuple[complex, bool, int]:
+    """Continuation with adaptive steps for one design (the last resort of :func:`exact_roots`):
+    a step is halved until Newton converges and its correction is small against the step.
+    Returns (root, ok, steps)."""
+    s, eps, h = complex(s0), 0.0, h0
+    steps = 0
+    while eps < 1.0 and steps < max_steps:
+        steps += 1
+        h = min(h, 1.0 - eps)
+        z = np.array([s])
+        f = characteristic(one, z, eps, model, passive)
+        with np.errstate(all="ignore"):
+            t = -_eps_derivative(one, z, eps, model, passive)[0] / f.d[0]
+        pred = s + h * (t if np.isfinite(t) else 0.0)
+        new, conv, its = newton(one, np.array([pred]), model, passive, eps + h, maxiter=40,
+                                return_iterations=True)
+        new = complex(new[0])
+        if conv[0] and abs(new - pred) <= 0.3 * abs(new - s) + 1e-10 * abs(s):
+            s, eps = new, eps + h
+            if its[0] <= 3:
+                h *= 2.0
+        else:
+            h /= 2.0
+            if h < h_min:
+                return s, False, steps
+    return s, eps >= 1.0, steps
+
+
+# --- state matrices and eigenvalues ------------------------------------------------------------
+
+def controller_matrices(b: Batch, pade_order: int = PADE_ORDER):
+    """The batch's controllers in controllable canonical form (:func:`~dualspin.core.controller.canonical_matrices`)."""
+    return canonical_matrices(b.num, b.den, b.delay, b.n, pade_order)
+
+
+def closed_loop_matrices(b: Batch, passive=False, pade_order=PADE_ORDER) -> np.ndarray:
+    """Stacked closed-loop A matrices (N, n, n): plant (:func:`~dualspin.core.plant.state_matrices`) with
+    the controller of :func:`controller_matrices`, T_z = -(Cc x_c + Dc theta_z)."""
+    p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
+    Ap, Bp, iz = state_matrices(p)
+    Ap, Bp = np.broadcast_to(Ap, (b.n,) + Ap.shape[-2:]), np.broadcast_to(Bp, (b.n,) + Bp.shape[-1:])
+    Ac, Cc, Dc = controller_matrices(b, pade_order)
+    N, n, k = b.n, Ap.shape[-1], Ac.shape[-1]
+    row = np.zeros(n)
+    row[iz] = 1.0
+    A = np.zeros((N, n + k, n + k))
+    A[:, :n, :n] = Ap - Bp[:, :, None] * Dc[:, None, None] * row[None, None, :]
+    A[:, :n, n:] = -Bp[:, :, None] * Cc[:, None, :]
+    if k:
+        A[:, n, :n] = row
+        A[:, n:, n:] = Ac
+    return A
+
+
+def closed_loop_eigenvalues(b: Batch, passive=False, pade_order=PADE_ORDER) -> np.ndarray:
+    """Every closed-loop root of every design, (N, n). With a transport delay the eigenvalues of the
+    Pade model are refined by Newton on the exact Phi where the approximant is accurate (|s| T < order)."""
+    lam = np.linalg.eigvals(closed_loop_matrices(b, passive, pade_order)).astype(complex)
+    if not np.any(b.delay) or lam.shape[-1] == 0:
+        return lam
+    N, n = lam.shape
+    delay = np.broadcast_to(b.delay, (N,))
+    near = np.abs(lam) * delay[:, None] < pade_order
+    rows = np.repeat(np.arange(N), n)
+    z, conv = newton(b.take(rows), lam.reshape(-1), "coupled", passive)
+    z = z.reshape(N, n)
+    with np.errstate(invalid="ignore"):
+        good = near & conv.reshape(N, n) & (np.abs(z - lam) < 0.1 * np.maximum(np.abs(lam), 1e-6))
+    return np.where(good, z, lam)
+
+
+def is_stable(roots, tol: float = 1e-12, axis=-1):
+    """Every root strictly in the left half plane (relative tolerance ``tol``); along ``axis``."""
+    roots = np.asarray(roots, complex)
+    if roots.size == 0:
+        return np.ones(roots.shape[:-1], bool) if roots.ndim > 1 else True
+    out = np.all(roots.real < -tol * np.maximum(np.abs(roots), 1e-12), axis=axis)
+    return bool(out) if np.ndim(out) == 0 else out
+
+
+def tau_of_root(s):
+    """Time constant -1/Re(s) (inf when Re(s) is zero to round-off); broadcasts."""
+    s = np.asarray(s, complex)
+    with np.errstate(divide="ignore"):
+        out = np.where(np.abs(s.real) <= 1e-13 * np.abs(s), np.inf, -1.0 / np.where(s.real == 0, 1.0, s.real))
+    return float(out) if out.ndim == 0 else out
+
+
+def damping_ratio_of_root(s):
+    """-Re(s)/|s|; broadcasts."""
+    s = np.asarray(s, complex)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = -s.real / np.abs(s)
+    return float(out) if out.ndim == 0 else out
+
+
+# --- exact roots -------------------------------------------------------------------------------
+
+@dataclass
+class RootArrays:
+    """Exact roots of one mode over the batch, and how each was identified."""
+
+    name: str
+    root: np.ndarray
+    method: np.ndarray           # NEWTON / CONTINUATION / NEAREST per point
+    separation: np.ndarray | None = None   # distance to the nearest other closed-loop root / |root|
+    eigen_mismatch: np.ndarray | None = None  # |root - nearest eigenvalue| / |root|
+
+    @property
+    def tau(self):
+        return tau_of_root(self.root)
+
+    @property
+    def damping_ratio(self):
+        return damping_ratio_of_root(self.root)
+
+
+def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
+                model="coupled", close=1e-3, force_fallback=False,
+                eigenvalues: np.ndarray | None = None) -> list[RootArrays]:
+    """Exact closed-loop root of every mode at every point (see the module docstring).
+
+    ``passive``: with the passive damping of the plant (``sigma``); structural damping of the
+    flexible modes is always part of the plant. ``close``: two modes' roots nearer than this
+    (relative) send both to the fallback; ``force_fallback`` sends every point there (to check one
+    path against the other). ``eigenvalues`` (N, n), all closed-loop roots of the same model: each
+    root's separation from the others and its mismatch to the nearest are reported.
+    """
+    modes = modes if modes is not None else closed_forms(b)
+    seeds = [m.seed + (np.where(np.isfinite(m.tau_extra), -1.0 / m.tau_extra, 0.0)
+                       if (passive and m.is_nutation) else 0.0) for m in modes]
+    out, flags = [], []
+    for m, seed in zip(modes, seeds):
+        s, conv = newton(b, seed, model, passive)
+        with np.errstate(invalid="ignore"):
+            jumped = np.abs(s - seed) > 0.5 * np.abs(seed - m.uncoupled) + 1e-9 * np.abs(seed)
+        out.append(s)
+        # a mode root that lost most of its frequency has likely landed on another root (say the
+        # loop's real integrator root): let continuation decide
+        lost = s.imag < 0.25 * np.abs(m.uncoupled.imag)
+        flags.append(~conv | jumped | lost | force_fallback)
+    for i in range(len(out)):                     # two modes on nearly one root: both are suspect
+        for j in range(i):
+            same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
+            flags[i] |= same
+            flags[j] |= same
+    roots = []
+    for m, seed, s, bad in zip(modes, seeds, out, flags):
+        method = np.zeros(b.n, np.int8)
+        idx = np.nonzero(bad)[0]
+        if idx.size:
+            s = s.copy()
+            s[idx], method[idx] = _fallback(b.take(idx), m.uncoupled[idx], seed[idx], model, passive,
+                                            m.is_nutation)
+        r = RootArrays(m.name, s, method)
+        if eigenvalues is not None:
+            r.separation, r.eigen_mismatch = _separation(s, eigenvalues)
+        roots.append(r)
+    return roots
+
+
+def _separation(s, lam):
+    """(distance from each root to the nearest *other* closed-loop root, distance to the nearest) / |s|."""
+    lam = np.asarray(lam, complex).reshape(s.size, -1)
+    if lam.shape[1] == 0:
+        return np.full(s.size, np.inf), np.zeros(s.size)
+    d = np.abs(lam - s[:, None])
+    i = np.argmin(d, axis=1)
+    mism = d[np.arange(s.size), i] / np.abs(s)
+    d[np.arange(s.size), i] = np.inf
+    d[np.abs(lam - np.conj(s)[:, None]) <= 1e-9 * np.abs(s)[:, None]] = np.inf   # the root's own conjugate
+    return np.min(d, axis=1) / np.abs(s), mism
+
+
+def _fallback(sub: Batch, uncoupled, seed, model, passive, nutation):
+    """Continuation (vectorised fixed steps, then adaptive per point where that failed),
+    confirmed on the batched eigenvalues of the closed-loop matrices."""
+    start = uncoupled - (sub.plant.sigma if (passive and nutation) else 0.0)
+    start = np.broadcast_to(start, (sub.n,)).astype(complex)
+    sc, ok = continuation(sub, start, model, passive)
+    for steps in (128, 512):                 # finer vectorised paths for the points that failed
+        bad = np.nonzero(~ok)[0]
+        if not bad.size:
+            break
+        sc2, ok2 = continuation(sub.take(bad), start[bad], model, passive, steps=steps)
+        sc[bad], ok[bad] = np.where(ok2, sc2, sc[bad]), ok2
+    for i in np.nonzero(~ok)[0]:              # the last resort: adaptive steps, one point at a time
+        sc[i], ok[i], _ = adaptive_continuation(sub.take(np.array([i])), complex(start[i]), model, passive)
+    method = np.where(ok, CONTINUATION, NEAREST).astype(np.int8)
+    if model == "coupled":
+        lam = closed_loop_eigenvalues(sub, passive)
+        target = np.where(ok, sc, seed)
+        k = np.argmin(np.abs(lam - target[:, None]), axis=1)
+        picked = lam[np.arange(sub.n), k]
+        confirmed = ok & (np.abs(picked - sc) < 1e-6 * np.abs(sc))
+        sc = np.where(confirmed, sc, picked.real + 1j * np.abs(picked.imag))
+        method = np.where(confirmed, CONTINUATION, NEAREST).astype(np.int8)
+    return sc, method
+
+
+# --- the loop open -----------------------------------------------------------------------------
+
+def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.ndarray]:
+    """Each mode's root with the loop open: the root of the plant's S(s) = 0 (passive damping and
+    structural damping included with ``passive``), seeded by the mode's own dipole w - c."""
+    off = replace(b, num=[np.zeros(b.n)], den=[np.ones(b.n)], delay=np.zeros(b.n))
+    p = b.plant
+    out = []
+    for k, m in enumerate(modes):
+        if m.is_nutation:
+            sig = np.broadcast_to(p.sigma if passive else 0.0, (b.n,))
+            A, B, C = 1 - m.coupling, (2 - m.coupling) * sig, sig * sig + m.omega**2
+        else:
+            A, B, C = 1 - m.coupling, 2 * m.zeta * m.omega, m.omega**2
+        seed = (-B + 1j * np.sqrt(np.maximum(4 * A * C - B * B, 0.0))) / (2 * A)
+        s, _ = newton(off, seed, "coupled", passive)
+        out.append(s)
+    return out

@@ -1,0 +1,223 @@
+"""The one results table: every per-mode result for N design points, and each mode's verdict.
+
+:func:`mode_table` turns the core's closed forms and exact roots of a batch into
+columns named as in ``analyze --json`` and flattened with dots
+(``nutation.tau_exact_s``, ``flex_modes.0.damping_ratio_net_exact``).
+``analyze`` is row 0 of this table (:func:`row`), a sweep and a Monte Carlo run
+are its columns, and the report, the text output, ``tune`` and ``notch`` read
+it: no other module computes a time constant, a damping ratio, ``stable`` or a
+verdict.
+
+Per mode, side by side:
+
+* ``tau_published_s`` the paper's Eq. (15)/(25) as printed; ``tau_closed_form_s``
+  the corrected first-order form; ``tau_exact_s`` -1/Re of the exact root.
+  These are the **despin loop's** own values for nutation; a flexible mode's
+  include its structural damping (by Eq. 20 for the closed forms; ``tau_dcs_*``
+  are the interaction alone).
+* ``tau_net_closed_form_s``, ``tau_net_exact_s``, ``damping_ratio_net_*``: the
+  **net** values, with passive damping and structural damping (Eqs. 20-21 for
+  the closed form, the exact root of the plant that includes them).
+* ``stable`` is net: the exact net root in the left half plane (the net closed
+  form's sign without exact roots).
+* ``loop_rate_per_s``: the loop's contribution to the decay rate, -(Re s_net -
+  Re s_open), with s_open the mode's root with the loop open; positive means
+  the loop damps the mode. The verdict's ``loop_effect`` is its sign.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .core import closedform as ix
+from .core.solve import (
+    METHOD_NAMES,
+    closed_forms,
+    closed_loop_eigenvalues,
+    damping_ratio_of_root,
+    exact_roots,
+    open_loop_roots,
+    tau_of_root,
+)
+
+# relative size of the loop's contribution to the root below which the loop has no effect
+NO_EFFECT = 1e-9
+
+
+def mode_table(modes, loop_roots=None, net_roots=None, open_roots=None, eq24_roots=None) -> dict:
+    """Result columns of every mode (see the module docstring), flattened ``mode.key``.
+
+    ``modes``: :func:`~dualspin.core.solve.closed_forms` of the batch; ``loop_roots`` /
+    ``net_roots``: :func:`~dualspin.core.solve.exact_roots` without / with passive damping (None: closed
+    forms only; ``net_roots`` None means there is no passive damping, so the net root is the loop's);
+    ``open_roots``: :func:`~dualspin.core.solve.open_loop_roots`; ``eq24_roots``: exact roots of the
+    paper's Eq. (24) plant.
+    """
+    out = {}
+    for k, m in enumerate(modes):
+        cols = _mode_columns(m, None if loop_roots is None else loop_roots[k],
+                             None if net_roots is None else net_roots[k],
+                             None if open_roots is None else open_roots[k],
+                             None if eq24_roots is None else eq24_roots[k])
+        out.update({f"{m.name}.{c}": np.asarray(v) for c, v in cols.items()})
+    return out
+
+
+def _mode_columns(m, root, root_net, root_open, root24) -> dict:
+    A = np.abs(m.H)
+    A_bar = ix.gain_bar(A, m.coupling)
+    phi = np.mod(np.angle(m.H), 2 * np.pi)
+    rootf = m.s_o.imag
+    c = {}
+    if m.is_nutation:
+        tp, tc = m.tau_published, m.tau_corrected
+        tnet = ix.tau_net(tc, m.tau_extra)
+        c.update({"r": m.coupling, "frequency_rad_s": m.omega})
+    else:
+        c.update({"frequency_hz": m.omega / (2 * np.pi), "rho": m.coupling, "zeta_structural": m.zeta,
+                  "tau_dcs_published_s": m.tau_published, "tau_dcs_closed_form_s": m.tau_corrected,
+                  "tau_structural_s": m.tau_extra})
+        tp, tc = ix.tau_net(m.tau_published, m.tau_extra), ix.tau_net(m.tau_corrected, m.tau_extra)
+        tnet = tc
+    c.update({"root_frequency_rad_s": rootf, "gain": A, "gain_bar": A_bar, "phase_deg": np.degrees(phi),
+              "M": m.M, "phase_stabilizes": m.H.imag < 0,   # sin(phi) < 0, Eq. 17
+              "tau_published_s": tp, "tau_closed_form_s": tc,
+              "damping_ratio_published": ix.damping_ratio(tp, m.omega),
+              "damping_ratio_closed_form": ix.damping_ratio(tc, rootf),
+              "tau_net_closed_form_s": tnet,
+              "damping_ratio_net_closed_form": ix.damping_ratio(tnet, rootf)})
+    if m.is_nutation:
+        A_bar_, phi_ = A_bar, phi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c["tau_high_gain_s"] = ix.tau_high_gain(m.coupling, m.omega, A_bar_, phi_)
+            c["tau_low_gain_s"] = ix.tau_low_gain(m.coupling, m.omega, A_bar_, phi_)
+        c["tau_passive_s"] = np.where(np.isinf(m.tau_extra), np.nan, m.tau_extra)   # nan: no passive damping
+        c["tau_net_s"] = tnet
+        c["gyrostat_condition_met"] = ix.gyrostat_stable(tc, m.tau_extra)
+    stable = tnet > 0
+    if root is not None:
+        s = root.root
+        sn = root_net.root if root_net is not None else s
+        c.update({"tau_exact_s": tau_of_root(s), "damping_ratio_exact": damping_ratio_of_root(s),
+                  "root_re": s.real, "root_im": s.imag, "root_method": root.method,
+                  "tau_net_exact_s": tau_of_root(sn), "damping_ratio_net_exact": damping_ratio_of_root(sn),
+                  "net_root_re": sn.real, "net_root_im": sn.imag})
+        if root24 is not None:
+            c["tau_exact_eq24_s"] = tau_of_root(root24.root)
+        if root_open is not None:
+            c["open_root_re"], c["open_root_im"] = root_open.real, root_open.imag
+            rate = -(sn.real - root_open.real)
+            c["loop_rate_per_s"] = np.where(np.abs(rate) <= NO_EFFECT * np.abs(sn), 0.0, rate)
+        stable = sn.real < -1e-12 * np.abs(sn)
+    c["stable"] = stable
+    return c
+
+
+def stability_columns(columns) -> list[str]:
+    """The damping-ratio columns whose sign changes are stability boundaries: loop-only and net."""
+    return [k for k in columns if k.endswith(("damping_ratio_exact", "damping_ratio_closed_form",
+                                              "damping_ratio_published", "damping_ratio_net_exact",
+                                              "damping_ratio_net_closed_form"))]
+
+
+def mode_names(columns) -> list[str]:
+    """The mode prefixes of a table, in order (``nutation``, ``flex_modes.0``, ...)."""
+    out = []
+    for k in columns:
+        p = k.rsplit(".", 1)[0]
+        if k.endswith(".stable") and p not in out:
+            out.append(p)
+    return out
+
+
+def _py(x):
+    x = np.asarray(x)
+    if x.dtype == bool:
+        return bool(x)
+    if x.dtype.kind in "iu":
+        return int(x)
+    return float(x)
+
+
+def row(columns: dict, name: str, i: int = 0) -> dict:
+    """Row ``i`` of mode ``name``: its columns as Python scalars, keyed as in ``analyze --json``
+    (with the root as ``{re, im}`` and ``root_identification`` named)."""
+    pre = name + "."
+    d = {k[len(pre):]: _py(np.asarray(v)[i]) for k, v in columns.items() if k.startswith(pre)}
+    if "root_re" in d:
+        d["root"] = {"re": d["root_re"], "im": d["root_im"]}
+        d["net_root"] = {"re": d["net_root_re"], "im": d["net_root_im"]}
+        d["root_identification"] = METHOD_NAMES[d["root_method"]]
+    return d
+
+
+# --- verdicts ------------------------------------------------------------------------------------
+
+def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
+            passive_name: str = "passive damping") -> dict:
+    """The verdict of one mode from its row ``d`` (exact columns needed).
+
+    ``loop_effect`` is the sign of the loop's contribution to the exact root's real part (loop on
+    against loop open, ``loop_rate_per_s``); ``limited_by`` names the contribution that sets the net
+    decay (or, when unstable, the one that drives the mode); ``gain_slope`` is d(net decay rate) /
+    d(ln gain) of the exact root at the design gain, the direction of the root locus that the gain
+    advice follows.
+    """
+    rate = d.get("loop_rate_per_s", 0.0)
+    coupled = d[coupling_key] > 0
+    effect = "none" if (not coupled or rate == 0.0) else ("damps" if rate > 0 else "drives")
+    net_rate = -d["net_root_re"]
+    other = net_rate - rate                        # passive / structural contribution
+    other_name = "structural damping" if coupling_key == "rho" else passive_name
+    stable = bool(d["stable"])
+    if stable:
+        limited_by = ("loop" if rate >= other else other_name) if effect == "damps" else other_name
+    elif effect == "drives" and other >= 0:
+        limited_by = "loop"
+    elif other < 0 and effect != "drives":
+        limited_by = other_name
+    elif effect == "none":
+        limited_by = "no damping" if net_rate == 0 else other_name
+    else:
+        limited_by = "loop" if -rate >= -other else other_name
+    advice = []
+    phi, w = d["phase_deg"], d["root_frequency_rad_s"]
+    if effect == "drives":
+        advice.append(f"the loop phase at the mode is {phi:.1f} deg, outside the damping band 180-360 deg: add "
+                      f"{180 - phi if phi < 180 else 360 - phi + 180:.0f} deg of lead or "
+                      f"{phi if phi < 180 else phi - 360:.0f} deg of lag at {w:.4g} rad/s (a notch or lead/lag "
+                      "stage) to make the loop damp it")
+    elif effect == "damps":
+        advice.append(f"the loop phase at the mode is {phi:.1f} deg, inside the damping band: {phi - 180:.1f} deg "
+                      f"more lag or {360 - phi:.1f} deg more lead at {w:.4g} rad/s would take it out")
+    if coupled and gain_slope is not None and math.isfinite(gain_slope) and gain_slope != 0:
+        up = gain_slope > 0
+        advice.append(f"{'raising' if up else 'lowering'} the loop gain increases the net decay rate "
+                      f"(d sigma/d ln K = {gain_slope:+.3g} 1/s along the exact root locus)")
+    if not stable and other < 0 and effect == "damps":
+        advice.append(f"the loop's damping ({rate:.3g} 1/s) is smaller than the {other_name}'s dedamping "
+                      f"({-other:.3g} 1/s, Eq. 23): it must exceed it")
+    if not coupled:
+        advice.append(f"{coupling_key} = 0: the loop does not couple to this mode")
+    return {"stable": stable, "loop_effect": effect, "limited_by": limited_by, "advice": advice}
+
+
+# --- evaluating a batch ---------------------------------------------------------------------------
+
+def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues: bool = False):
+    """The results table of the batch ``b``: closed forms, and with ``exact`` the exact loop-only,
+    net and loop-open roots. Returns ``(columns, roots)`` with ``roots`` = (loop, net) lists of
+    :class:`~dualspin.core.solve.RootArrays` (None without ``exact``; net is None without passive
+    damping). ``eigenvalues`` also reports each root's separation from the other closed-loop roots
+    (an eigenvalue problem per point: for single designs)."""
+    modes = closed_forms(b)
+    if not exact:
+        return mode_table(modes), None
+    eig = (lambda passive: closed_loop_eigenvalues(b, passive)) if eigenvalues else (lambda passive: None)
+    loop = exact_roots(b, modes, passive=False, eigenvalues=eig(False))
+    net = exact_roots(b, modes, passive=True, eigenvalues=eig(True)) if b.has_passive else None
+    opened = open_loop_roots(b, modes, passive=True)
+    e24 = exact_roots(b, modes, model="eq24") if eq24 else None
+    return mode_table(modes, loop, net, opened, e24), (loop, net)
