@@ -4,8 +4,9 @@ Times the compiled run (warm, median of 5) at the default tolerance and at
 looser ones, each with its fitted tau against a tight-tolerance reference
 (the 0.5 % criterion) and its momentum drift, and the baseline:
 ``scipy.integrate.solve_ivp`` (DOP853) with a plain Python right-hand side
-(the same equations with numba disabled, in a subprocess), at the default
-tolerance and at the loosest one whose tau stays within 0.5 %. The compiled
+(the same equations with numba disabled, in a subprocess; the same mode fit,
+:func:`dualspin.core.fit.fit_mode`), at the default tolerance and at the
+loosest one whose tau stays within 0.5 %. The compiled
 steps land on the output grid (24 samples per nutation period), which is why
 its step count hardly changes with the tolerance.
 """
@@ -30,17 +31,21 @@ from dualspin import load_example, simulate as sm
 from dualspin.core import nonlinear as nl
 from dualspin.core.solve import controller_matrices
 from dualspin.params import one_point
-from dualspin.core.fit import fit_decay
+from dualspin.core.fit import fit_mode
+from dualspin.simulate import exact_reference
 d = load_example("paper_despin"); v, c = d.vehicle, d.controller
 Ac, Cc, Dc = (x[0] for x in controller_matrices(one_point(v, c)))
 P = nl.pack(np.array(v.inertia_matrix(rigid=True)), v.Izz_rotor, [], [], [], Ac, Cc, float(Dc), 1.0)
+L = P.layout
+ref = exact_reference(d)
 rtol = float(sys.argv[1])
-y0 = np.zeros(8 + Cc.size); y0[0] = 1.0; y0[4] = 0.005; y0[7] = v.spin_rate
+y0 = np.zeros(L.size); y0[L.quaternion] = 1.0; y0[L.omega] = 0.005; y0[L.rotor_rate] = v.spin_rate
 t = np.linspace(0, 900, 5064)
 t0 = time.perf_counter()
 sol = solve_ivp(nl.rhs, (0, 900), y0, method="DOP853", t_eval=t, rtol=rtol, atol=rtol * 1e-3, args=(P,))
 el = time.perf_counter() - t0
-print(json.dumps({"seconds": el, "nfev": int(sol.nfev), "tau": fit_decay(sol.t, sol.y[4], 54.0).tau}))
+fit = fit_mode(sol.t, sol.y[L.omega], ref.roots["nutation"].imag, ref.others("nutation"), 54.0, noise=0.01 * rtol)
+print(json.dumps({"seconds": el, "nfev": int(sol.nfev), "tau": fit.tau}))
 """
 
 

@@ -1,10 +1,10 @@
-"""Bad input through the command line (design.md, "Command line — contract").
+"""Bad input through the command line (docs/reference.md, "Command line").
 
 Every bad configuration must give exit status 2, exactly one line on stderr that
 names the offending key, no traceback, and nothing on stdout. Each bad config is a
 packaged example with one value altered, so that the rest of the file is known-good.
 
-Also: ``dualspin analyze EXAMPLE --json`` prints strict JSON with the design.md keys.
+Also: ``dualspin analyze EXAMPLE --json`` prints strict JSON with the contract keys (docs/reference.md).
 """
 
 from __future__ import annotations
@@ -408,7 +408,7 @@ def _check_analysis_json(obj, example: str):
         if example.startswith("paper_pointing"):
             assert m["frequency_hz"] == pytest.approx(15.547, rel=1e-12)
             assert m["rho"] == pytest.approx(4.55 / 35, rel=1e-12)   # delta_f^2 / Izz_payload
-        # damping_ratio_published = 1/(tau_published omega_f) (design.md)
+        # damping_ratio_published = 1/(tau_published omega_f) (docs/reference.md)
         if m["tau_published_s"] is not None:
             assert m["damping_ratio_published"] == pytest.approx(
                 1 / (m["tau_published_s"] * 2 * math.pi * m["frequency_hz"]), rel=1e-9)

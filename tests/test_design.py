@@ -139,3 +139,65 @@ def test_tune_robust_over_a_spin_rate_range():
     assert worst == pytest.approx(max(taus), rel=1e-6)
     # and it is no worse than the untuned design's worst case over the same range
     assert worst <= -1 / float(r.before.objective[0]) + 1e-9
+
+
+# --- loop constraints: the definitions of dualspin.core.margins ---------------------------------------
+
+def _evaluate(d, constraints):
+    from dualspin.design import evaluate
+    free = [parse_free(d, "controller.gain=1N*m/rad:1e6N*m/rad")]
+    return evaluate(d, free, np.array([[d.controller.gain]]), "nutation", [parse_constraint(c) for c in constraints])
+
+
+@pytest.mark.parametrize("down,up,meets", [(20.0, 25.0, True), (41.0, 4.0, False)])
+def test_gain_margin_constraint_means_up_and_down(down, up, meets):
+    """gain_margin>=6dB: stable for every gain change within +-6 dB. The conditionally stable loop with
+    20 dB down and 25 dB up meets it (python-control's single number, the phase crossover closest to
+    0 dB, reads -20 dB for it); the same loop 21 dB hotter (4 dB up, 41 dB down) does not."""
+    from .test_margins import conditional_design
+    d = conditional_design(down, up)
+    free_run = _evaluate(d, [])
+    assert free_run.violation[0] == 0                      # the coupled loop is stable: any violation is the margin's
+    ev = _evaluate(d, ["gain_margin>=6dB"])
+    assert ev.metrics["gain_margin_up"][0] == pytest.approx(up, abs=1e-2)
+    assert ev.metrics["gain_margin_down"][0] == pytest.approx(down, abs=1e-2)
+    assert ev.metrics["gain_margin"][0] == pytest.approx(min(up, down), abs=1e-2)
+    assert (ev.violation[0] == 0) == meets
+    lp = analyze(d.vehicle, d.controller).to_dict()["loop"]     # analyze reports the same margins
+    assert (lp["gain_margin_up_db"], lp["gain_margin_down_db"]) == pytest.approx((up, down), abs=1e-9)
+    assert lp["gain_margin_db"] == pytest.approx(-20.0 if meets else 4.0, abs=1e-9)
+
+
+def test_phase_margin_constraint_checks_every_crossover():
+    """Example 1 with a resonant biquad (6 rad/s, zeta 0.02): gain crossovers at 1.13, 5.60 and 6.28
+    rad/s with phase margins +50.3, -32.1 and +176.6 deg. The main crossover alone would meet 40 deg;
+    the loop does not: a phase change of 32.1 deg at 5.60 rad/s destabilises it."""
+    d = load_example("paper_despin")
+    stages = list(d.raw["controller"]["stages"]) + [
+        {"type": "biquad", "omega_num": 9.0, "zeta_num": 0.5, "omega_den": 6.0, "zeta_den": 0.02}]
+    d = design_from_dict(set_path(d.raw, "controller.stages", stages))
+    m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+    assert len(m.crossovers_rad_s) == 3 and m.phase_margins_deg[0] > 40
+    free_run = _evaluate(d, [])
+    assert free_run.violation[0] == 0
+    assert free_run.metrics["phase_margin"][0] == pytest.approx(m.min_phase_margin_deg, abs=5e-2)
+    assert m.min_phase_margin_deg == pytest.approx(32.096, abs=1e-3)
+    assert _evaluate(d, ["phase_margin>=30deg"]).violation[0] == 0
+    assert _evaluate(d, ["phase_margin>=40deg"]).violation[0] > 0
+
+
+def test_an_unstable_rigid_loop_meets_no_margin_constraint():
+    """Example 1 with a 10 s delay: the rigid loop is unstable, so neither margin constraint holds
+    (the wrapped phase at the crossover, +135.6 deg, is no margin) and the failure says why."""
+    from dualspin.design import TuneResult
+    from .test_margins import with_delay
+    d = with_delay(load_example("paper_despin"), 10.0)
+    cons = [parse_constraint("phase_margin>=30deg"), parse_constraint("gain_margin>=6dB")]
+    ev = _evaluate(d, ["phase_margin>=30deg", "gain_margin>=6dB"])
+    assert ev.metrics["rigid_loop_stable"][0] == 0
+    assert np.isnan(ev.metrics["phase_margin"][0]) and np.isnan(ev.metrics["gain_margin"][0])
+    assert ev.violation[0] >= 3                            # closed loop + both constraints
+    x = np.array([d.controller.gain])
+    r = TuneResult([], x, x, ev, ev, "nutation", cons, d.raw, False, 1)
+    msgs = r.failed_constraints()
+    assert len(msgs) == 2 and all("rigid-body loop is unstable" in s for s in msgs)

@@ -17,7 +17,7 @@ phases = st.floats(0.01, 2 * math.pi - 0.01).filter(lambda p: abs(math.sin(p)) >
 
 @given(gains, phases)
 def test_m_symmetric_in_gain_inverse(A, phi):
-    """M(A, phi) = M(1/A, phi) (paper-notes)."""
+    """M(A, phi) = M(1/A, phi) (docs/theory.md)."""
     assert math.isclose(ix.m_function(A, phi), ix.m_function(1 / A, phi), rel_tol=1e-9)
 
 

@@ -32,7 +32,7 @@ def test_example1_all_closed_loop_roots_stable(despin):
 
 
 def test_example1_reconstruction_values(despin):
-    """paper-notes: r = 0.009, omega_n = 1.466 rad/s, A ~ 0.735, phi ~ 220 deg."""
+    """docs/theory.md: r = 0.009, omega_n = 1.466 rad/s, A ~ 0.735, phi ~ 220 deg."""
     n = analyze(despin.vehicle, despin.controller).nutation.to_dict()
     assert math.isclose(n["r"], 0.009, rel_tol=1e-12)          # 30^2 / (100 * 1000)
     assert math.isclose(n["frequency_rad_s"], 200 / 1000 * 70 * 2 * math.pi / 60, rel_tol=1e-12)
@@ -56,7 +56,7 @@ def test_example2_published_damping_with_notch(pointing):
 
 
 def test_example2_corrected_not_published_matches_exact(pointing, pointing_no_notch):
-    """paper-notes: for rho = 0.13 only the corrected formula agrees with the exact root."""
+    """docs/theory.md: for rho = 0.13 only the corrected formula agrees with the exact root."""
     for d in (pointing, pointing_no_notch):
         f = analyze(d.vehicle, d.controller).flex_modes[0].to_dict()
         err_pub = abs(f["tau_published_s"] / f["tau_exact_s"] - 1)

@@ -82,16 +82,25 @@ def test_eq24_is_an_approximation_with_nutation_and_modes():
     assert rel.max() < 0.05                     # ... but close: r = 0.009, rho = 0.05
 
 
-vehicles = st.builds(
-    lambda Ixx, ky, Izz, Izr, r, spin, fs, rhos, zetas, tp: DualSpinVehicle(
-        Ixx=Ixx, Iyy=Ixx * ky, Izz_payload=Izz, Izz_rotor=Izr,
+def _vehicle(Ixx, ky, Izz, Izr, r, spin, fs, rhos, zetas, tp):
+    """A random vehicle, or None where its inertias violate the triangle inequality."""
+    Iyy = Ixx * ky
+    if Izz + Izr > Ixx + Iyy or abs(Ixx - Iyy) > Izz + Izr:
+        return None
+    return DualSpinVehicle(
+        Ixx=Ixx, Iyy=Iyy, Izz_payload=Izz, Izz_rotor=Izr,
         Ixz_payload=np.sqrt(r * Izz * Ixx), spin_rate=spin,
         flex_modes=tuple(FlexMode(f, rho * Izz, z) for f, rho, z in zip(fs, rhos, zetas)),
-        passive=PassiveDamping(tp) if tp else None),
+        passive=PassiveDamping(tp) if tp else None)
+
+
+vehicles = st.builds(
+    _vehicle,
     st.floats(100, 5000), st.floats(0.5, 2.0), st.floats(20, 500), st.floats(20, 3000),
     st.floats(0, 0.3), st.floats(0.5, 15.0),
     st.lists(st.floats(0.5, 50), min_size=0, max_size=3), st.lists(st.floats(0.001, 0.15), min_size=3, max_size=3),
-    st.lists(st.floats(0, 0.05), min_size=3, max_size=3), st.sampled_from([None, 300.0, -500.0]))
+    st.lists(st.floats(0, 0.05), min_size=3, max_size=3), st.sampled_from([None, 300.0, -500.0])
+).filter(lambda v: v is not None)
 
 
 @pytest.mark.filterwarnings("ignore:underflow encountered:RuntimeWarning")   # inside python-control's polyval

@@ -138,6 +138,8 @@ def designs(draw):
     Iyy = Ixx * draw(st.floats(0.7, 1.4))
     Izz = draw(st.floats(20, 500))
     Izr = draw(st.floats(50, 4000))
+    # a physical vehicle: the inertia triangle inequality (Ixx, Iyy and the spin-axis total Izz + Izr)
+    assume(Izz + Izr <= Ixx + Iyy and abs(Ixx - Iyy) <= Izz + Izr)
     spin = draw(st.floats(2.0, 12.0))
     wn = Izr * spin / math.sqrt(Ixx * Iyy)
     tau = draw(st.floats(0.05, 10)) / wn

@@ -1,10 +1,10 @@
-"""``dualspin sweep`` and ``dualspin montecarlo`` through the command line (design.md, "Command line").
+"""``dualspin sweep`` and ``dualspin montecarlo`` through the command line (docs/reference.md, "Command line").
 
 Bad input: exit status 2, exactly one line on stderr naming the offending key or
 option, no traceback, nothing on stdout, and no output file (nor a ``.tmp``/``.part``
 leftover) when ``--csv``/``--plot`` were given.
 
-Working runs: strict JSON with the design.md keys; grid order (first key fastest) and
+Working runs: strict JSON with the contract keys; grid order (first key fastest) and
 SI values derived by hand; exact tau checked point by point against ``dualspin.analyze``
 on the same design built independently from the raw configuration; the CSV equal to the
 JSON; the paper's stability boundary of example 2 (32 Hz with the notch, below the

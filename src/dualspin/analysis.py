@@ -20,7 +20,7 @@ from .compensators import Controller, as_controller
 from .core import closedform as ix
 from .core import solve
 from .core.solve import exact_roots, is_stable
-from .margins import Margins, rigid_loop_margins
+from .margins import Margins, loop_dict, rigid_loop_margins
 from .params import one_point
 from .results import evaluate_batch, row, verdict
 from .vehicle import DualSpinVehicle
@@ -159,28 +159,58 @@ class FlexModeResult(ModeResult):
 
 @dataclass(frozen=True)
 class LoopResult:
-    """Closed-loop stability (every root, net) and rigid-body loop margins."""
+    """Closed-loop stability (every root of the coupled loop, net) and the rigid-body loop's margins.
+
+    ``to_dict()`` is ``analyze --json``'s ``loop`` object. The margin conventions are those of
+    :mod:`dualspin.core.margins` (written there once); its keys:
+
+    ``closed_loop_stable``, ``max_real_part``, ``n_roots``
+        From every closed-loop eigenvalue of the *coupled* loop (nutation and flexible modes, passive
+        damping; a delay by its Pade approximant refined on the exact equation).
+    ``rigid_loop_stable``, ``rigid_loop_rhp_roots``
+        The loop H(s) = G(s) exp(-sT)/(Izz^P s^2) alone, delay exact (Nyquist count): the loop the
+        margins describe. The modes' dipoles are nearly cancelling pole-zero pairs, so in practice an
+        unstable rigid loop makes the coupled loop unstable too (checked for delays up to 12 s on the
+        paper's examples); the converse need not hold: nutation or a flexible mode can be driven
+        unstable by a rigid loop with good margins.
+    ``crossovers_rad_s``, ``phase_margins_deg``
+        Every gain crossover and the phase margin at each.
+    ``phase_crossovers_rad_s``, ``phase_crossover_gains_db``
+        Every phase crossover (-180 deg mod 360) and the loop gain 20 log10 |H| there.
+    ``gain_margin_up_db``, ``gain_margin_down_db``
+        The smallest gain increase / decrease that destabilises, both as positive dB (inf if none).
+    ``gain_margin_db``, ``phase_margin_deg``, ``crossover_rad_s``, ``phase_crossover_rad_s``
+        python-control's headline values: the gain margin at the phase crossover closest to 0 dB
+        (for a conditionally stable loop possibly the lower margin, as negative dB) and the phase
+        margin smallest in magnitude, with their frequencies; ``phase_margin_deg`` is one of
+        ``phase_margins_deg`` and ``crossover_rad_s`` one of ``crossovers_rad_s``.
+    ``upper_gain_margin_db``, ``lower_gain_margin_db``
+        ``gain_margin_up_db`` and ``-gain_margin_down_db`` (the older spelling of the same margins).
+
+    If the rigid loop is unstable every margin is NaN (``null`` in JSON) and ``rigid_loop_stable``
+    is false: there is no margin to a boundary already crossed. The frequencies stay.
+
+    With a digital controller ``sampled.loop`` has the same keys for the discrete loop (Tustin
+    controller, payload under the zero-order hold with the computation delay; frequencies up to
+    pi/T; the closed-loop verdict from the z-domain roots; unstable means |z| >= 1).
+    """
 
     eigenvalues: np.ndarray
     margins: Margins
 
     @property
     def closed_loop_stable(self) -> bool:
+        """Every root of the coupled closed loop in the open left half plane."""
         return is_stable(self.eigenvalues)
 
+    @property
+    def rigid_loop_stable(self) -> bool:
+        """The rigid-body loop H alone (delay exact) is stable: the loop the margins describe."""
+        return self.margins.rigid_loop_stable
+
     def to_dict(self) -> dict:
-        m = self.margins
-        return {
-            "closed_loop_stable": self.closed_loop_stable,
-            "gain_margin_db": m.gain_margin_db,
-            "phase_margin_deg": m.phase_margin_deg,
-            "crossover_rad_s": m.crossover_rad_s,
-            "phase_crossover_rad_s": m.phase_crossover_rad_s,
-            "upper_gain_margin_db": m.upper_gain_margin_db,
-            "lower_gain_margin_db": m.lower_gain_margin_db,
-            "max_real_part": float(np.max(self.eigenvalues.real)) if self.eigenvalues.size else None,
-            "n_roots": int(self.eigenvalues.size),
-        }
+        """The ``loop`` object of ``analyze --json`` (keys in the class docstring)."""
+        return loop_dict(self.eigenvalues, self.margins)
 
 
 @dataclass(frozen=True)
@@ -273,11 +303,18 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
             if v.passive is None:
                 d["tau_passive_s"] = None
                 d["gyrostat_condition_met"] = None
+            d["energy_sink"] = None if v.damper is None else {
+                "tau_s": d["energy_sink_tau_s"], "stabilizing": bool(d["energy_sink_tau_s"] > 0),
+                "coupling": d["energy_sink_coupling"],
+                "method": "energy sink (dissipation of the payload damper driven by the undamped nutation at "
+                          "|s_o|, over the nutation energy; core.closedform.energy_sink); valid for coupling << 1"}
         cf = ClosedForm(d["r" if is_nut else "rho"], d["frequency_rad_s"] if is_nut else 2 * math.pi * d["frequency_hz"],
                         d["root_frequency_rad_s"], complex(d["gain"] * np.exp(1j * math.radians(d["phase_deg"]))),
                         d["tau_published_s"] if is_nut else d["tau_dcs_published_s"],
                         d["tau_closed_form_s"] if is_nut else d["tau_dcs_closed_form_s"])
-        vd = verdict(d, "r" if is_nut else "rho", slopes[k])
+        passive = " and ".join(x for x, on in (("passive damping", v.passive is not None),
+                                               ("damper", v.damper is not None)) if on) or "passive damping"
+        vd = verdict(d, "r" if is_nut else "rho", slopes[k], passive_name=passive)
         results.append((NutationResult if is_nut else FlexModeResult)(nm, d, vd, cf, lr, nr))
     nut = results[0] if v.has_nutation else None
     flex = results[1:] if v.has_nutation else results

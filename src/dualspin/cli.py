@@ -21,6 +21,9 @@ EXIT_BAD_INPUT = 2
 
 
 MAX_IN_MEMORY = 2_000_000
+# the result columns a sweep prints (table or summary): loop-only and net, closed form and exact
+SHOWN = ("tau_closed_form_s", "tau_exact_s", "damping_ratio_closed_form", "damping_ratio_exact",
+         "tau_net_closed_form_s", "tau_net_exact_s", "damping_ratio_net_exact")
 
 
 @contextlib.contextmanager
@@ -121,8 +124,7 @@ def cmd_sweep(args) -> int:
     print(f"{d.name}: {total} points ({' x '.join(f'{a.key}[{a.n}]' for a in axes)}), "
           f"{'exact roots + closed form' if args.exact else 'closed form'}, {elapsed:.2f} s")
     if result is not None and total <= 60:
-        show = [a.key for a in axes] + [k for k in result.columns if k.endswith(
-            ("tau_closed_form_s", "tau_exact_s", "damping_ratio_closed_form", "damping_ratio_exact", ".stable"))]
+        show = [a.key for a in axes] + [k for k in result.columns if k.endswith(SHOWN + (".stable",))]
         print("  ".join(f"{k:>22}" for k in show))
         for row in zip(*[result.columns[k].tolist() for k in show]):
             print("  ".join(f"{fmt_cell(v):>22}" for v in row))
@@ -131,7 +133,7 @@ def cmd_sweep(args) -> int:
         for k, n in s["unstable_points"].items():
             print(f"  {k}: {n} of {s['points']} points unstable")
         for k, (lo, hi) in s["ranges"].items():
-            if k.endswith(("tau_closed_form_s", "tau_exact_s", "damping_ratio_exact", "damping_ratio_closed_form")):
+            if k.endswith(SHOWN):
                 print(f"  {k}: {lo:.6g} .. {hi:.6g}")
     units = {a.key: si_unit(a.kind) for a in axes}
     for b in bf.found[:50]:
@@ -174,9 +176,10 @@ def cmd_montecarlo(args) -> int:
     for k, q in out["percentiles"].items():
         print(f"  {k}: " + ", ".join(f"p{p} {v:.5g}" if v is not None else f"p{p} -" for p, v in q.items()))
     for k, worst in out["worst"].items():
-        w = worst[0]
-        print(f"  worst {k}: " + ", ".join(f"{a} {b:.6g}" for a, b in w.items() if a != "index")
-              + f" (sample {w['index']})")
+        print(f"  {len(worst)} least net-damped samples, {k}:")
+        for w in worst:
+            print("    " + ", ".join(f"{a} {b:.6g}" for a, b in w.items() if a != "index")
+                  + f" (sample {w['index']})")
     if out["rejected"]:
         print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
     return 0
@@ -204,14 +207,14 @@ def cmd_simulate(args) -> int:
         cache = Path(nonlinear.__file__).parent / "__pycache__"
         if not list(cache.glob("nonlinear.integrate-*.nbi")):
             print("dualspin: compiling the nonlinear model (first run only, about 15 s)", file=sys.stderr)
+    a = analyze(d.vehicle, d.controller, d.name)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
-        r = simulate(d, opt)
+        r = simulate(d, opt, analysis=a)
     wall = time.perf_counter() - t0
     for w in r.warnings:
         print(f"dualspin: warning: {w}", file=sys.stderr)
-    a = analyze(d.vehicle, d.controller, d.name)
     if args.csv:
         sink = CsvSink(args.csv)
         sink.write({}, r.columns())
@@ -228,22 +231,35 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(dumps(out))
         return 0
+    ref = out["reference"]
     print(f"{d.name}: {out['model']} simulation, {out['duration_s']:.4g} s, {out['samples']} samples, "
           f"{out['steps']} steps, {wall:.2f} s wall")
+    print(f"  reference: the {ref['model']}")
+
+    def pct(x):
+        return f"{100 * x:+.3g} %" if x is not None else "no relative difference: undamped reference"
+
     if a.nutation:
-        target = out["analysis"]["tau_net_exact_s"]
-        nf = r.nutation_fit
-        if nf is None:
-            print("  nutation: too few extrema to fit")
+        nf = out["nutation_fit"]
+        if nf is None or nf["tau_s"] is None:
+            why = nf["warning"] if nf else "not fitted"
+            print(f"  nutation: not fitted ({why})")
         else:
-            rel = f" ({nf.tau / target - 1:+.2%} vs the exact root's {target:.5g} s)" if target else ""
-            print(f"  nutation tau fitted: {nf.tau:.6g} +- {nf.tau_sigma:.2g} s{rel}")
-    for i, (f, z) in enumerate(zip(r.flex_fits, out["analysis"]["flex_damping_exact"])):
-        if f is None:
-            print(f"  flex mode {i}: too few extrema to fit")
-        else:
-            print(f"  flex mode {i} damping fitted: {100 * f.damping_ratio:.4f} +- {100 * f.damping_ratio_sigma:.2g} % "
-                  f"(exact root {100 * z:.4f} %)")
+            print(f"  nutation tau fitted: {nf['tau_s']:.6g} +- {nf['tau_sigma_s']:.2g} s at "
+                  f"{nf['frequency_rad_s']:.6g} rad/s; reference {ref['tau_s']:.6g} s at "
+                  f"{ref['frequency_rad_s']:.6g} rad/s (fit vs reference {pct(ref['relative_difference'])})")
+            if nf["warning"]:
+                print(f"    warning: {nf['warning']}")
+    for i, f in enumerate(out["flex_fits"]):
+        z, w = ref["flex_damping"][i], ref["flex_frequency_rad_s"][i]
+        if f is None or f["damping_ratio"] is None:
+            print(f"  flex mode {i}: not fitted ({f['warning'] if f else 'no fit'})")
+            continue
+        print(f"  flex mode {i} damping fitted: {100 * f['damping_ratio']:.4f} +- {100 * f['sigma']:.2g} % at "
+              f"{f['frequency_rad_s']:.6g} rad/s; reference {100 * z:.4f} % at {w:.6g} rad/s "
+              f"(fit vs reference {pct(ref['flex_relative_difference'][i])})")
+        if f["warning"]:
+            print(f"    warning: {f['warning']}")
     print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)")
     for name in ("csv", "plot"):
         if getattr(args, name):
@@ -412,8 +428,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_sweep)
 
     sm = sub.add_parser("simulate", help="time simulation (linear or nonlinear) and the fitted decay",
-                        description="Simulate a nutation transient (dual-spin) or a modal transient and fit "
-                                    "the decay; compare it with the exact roots.")
+                        description="Simulate a nutation transient (dual-spin) or a modal transient, fit each "
+                                    "mode on its own coordinate at its own frequency, and compare with the "
+                                    "exact root of the model simulated (net continuous, z-domain for a "
+                                    "sampled loop, open-loop with --open-loop).")
     sm.add_argument("config", metavar="CONFIG")
     sm.add_argument("--model", choices=["linear", "nonlinear"], default="nonlinear")
     sm.add_argument("--duration", metavar="S", help="simulated time, e.g. 900 or '15 min' (default 900 s "

@@ -2,7 +2,7 @@
 
 The loop convention is the paper's Eq. (10) with negative feedback,
 ``T_z = -G(s) theta_z``. ``G(s) = gain * prod(stage_i(s)) * exp(-s T_delay)``;
-every stage is dimensionless, ``gain`` is in N m/rad. Stage types (``design.md``):
+every stage is dimensionless, ``gain`` is in N m/rad. Stage types (``docs/reference.md``):
 
 ========  ======================================================  =========================
 type      G_stage(s)                                              keys
@@ -33,6 +33,7 @@ import numpy as np
 
 from .core.controller import PADE_ORDER, stage_coefficients
 from .errors import ControllerError
+from .vehicle import Check, _at, raise_first
 
 # type -> {key: kind}, the parameter kinds used by config parsing
 STAGE_KEYS: dict[str, dict[str, str]] = {
@@ -48,18 +49,28 @@ STAGE_KEYS: dict[str, dict[str, str]] = {
 }
 
 
-def _pos(p: dict, k: str, key: str) -> float:
-    v = float(p[k])
-    if not (v > 0 and math.isfinite(v)):
-        raise ControllerError(f"must be positive, got {v!r}", f"{key}.{k}")
-    return v
+def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
+    """Validity of a stage's scalar parameters, for one design or N (arrays): time constants and
+    frequencies positive, damping ratios and a delay >= 0. The one definition used by :class:`Stage`
+    and by the batches of :mod:`dualspin.params`."""
+    out = []
+    for k, kind in STAGE_KEYS[stype].items():
+        if kind == "coefficients" or k not in params:
+            continue
+        x = np.asarray(params[k], float)
+        if kind == "dimensionless" or stype == "delay":
+            out.append(Check(f"{key}.{k}", (x >= 0) & np.isfinite(x), lambda i, x=x, k=k: (
+                f"{'damping ratio' if k.startswith('zeta') else 'delay'} must be >= 0, got {_at(x, i)!r}")))
+        else:
+            out.append(Check(f"{key}.{k}", (x > 0) & np.isfinite(x), lambda i, x=x: f"must be positive, got {_at(x, i)!r}"))
+    return out
 
 
-def _zeta(p: dict, k: str, key: str) -> float:
-    v = float(p[k])
-    if not (v >= 0 and math.isfinite(v)):
-        raise ControllerError(f"damping ratio must be >= 0, got {v!r}", f"{key}.{k}")
-    return v
+def gain_check(gain) -> Check:
+    """The loop gain must be non-zero and finite."""
+    g = np.asarray(gain, float)
+    return Check("controller.gain", (g != 0) & np.isfinite(g),
+                 lambda i: f"gain must be non-zero and finite, got {_at(g, i)!r}")
 
 
 def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:
@@ -78,8 +89,8 @@ def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.
         if num.size == 0:
             raise ControllerError("numerator is zero (the loop would be open)", f"{key}.num")
         return num, den
-    checked = {k: (_zeta if STAGE_KEYS[stype][k] == "dimensionless" else _pos)(params, k, key)
-               for k in STAGE_KEYS[stype]}
+    raise_first(stage_checks(stype, params, key), ControllerError)
+    checked = {k: float(params[k]) for k in STAGE_KEYS[stype]}
     n, d = stage_coefficients(stype, checked)
     return np.array(n, float), np.array(d, float)
 
@@ -102,9 +113,7 @@ class Stage:
         if missing:
             raise ControllerError(f"stage {self.type!r} needs {', '.join(missing)}", f"{key}.{missing[0]}")
         if self.type == "delay":
-            t = float(self.params["time"])
-            if not (t >= 0 and math.isfinite(t)):
-                raise ControllerError(f"delay must be >= 0, got {t!r}", f"{key}.time")
+            raise_first(stage_checks("delay", self.params, key), ControllerError)
         else:
             stage_polynomials(self.type, self.params, key)
 
@@ -141,8 +150,7 @@ class Controller:
     @classmethod
     def from_stages(cls, gain: float, stages=(), sampling: "Sampling | None" = None) -> "Controller":
         """Compose ``gain`` (N m/rad) and stages in series (config ``[controller]``)."""
-        if not (math.isfinite(gain) and gain != 0):
-            raise ControllerError(f"gain must be non-zero and finite, got {gain!r}", "controller.gain")
+        raise_first([gain_check(gain)], ControllerError)
         stages = tuple(s if isinstance(s, Stage) else Stage(s["type"], dict(s)) for s in stages)
         num, den, delay = np.array([float(gain)]), np.array([1.0]), 0.0
         for i, st in enumerate(stages):

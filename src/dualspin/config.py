@@ -1,4 +1,4 @@
-"""TOML configuration <-> model objects, per the contract in ``design.md``.
+"""TOML configuration <-> model objects, per the contract in ``docs/reference.md``.
 
 Quantities are strings with units (pint) or bare SI numbers. Every error
 names the dotted key and the expected dimension or range. Dotted paths

@@ -14,6 +14,17 @@ under constraints on the rigid-body loop (``phase_margin>=30deg``,
 a frequency band (``stable_band=10Hz:40Hz``) and over a spin-rate range
 (``spin_rate=60rpm:80rpm``: objective and constraints hold at every spin rate
 of the range). The closed loop must be stable (all roots) in any case.
+
+The loop constraints use the definitions of :mod:`dualspin.core.margins`, the
+same as ``analyze``'s ``loop``: ``gain_margin>=X`` means the rigid loop stays
+stable for every gain change within +-X dB (``gain_margin_up_db >= X`` and
+``gain_margin_down_db >= X``: a conditionally stable loop with 20 dB down and
+25 dB up meets 6 dB); ``phase_margin>=X`` means the phase margin at every gain
+crossover is at least X in magnitude (the smallest phase change of either sign
+that destabilises there); ``crossover`` is python-control's crossover (of the
+phase margin smallest in magnitude). An unstable rigid loop meets no margin
+constraint. The population is evaluated by
+:func:`~dualspin.core.margins.batch_margins` (:func:`loop_margin_metrics`).
 :func:`design_notch` adds a biquad stage and tunes it for one mode over a band.
 """
 
@@ -26,11 +37,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
-from .core.margins import batch_margins
-from .core.solve import closed_forms, closed_loop_eigenvalues, exact_roots
-from .params import design_parameters, make_batch, parameter_kind
 from .config import Design, design_from_dict, get_path, set_path
+from .core.margins import batch_margins
+from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
+from .params import design_parameters, make_batch, parameter_kind
+from .results import evaluate_batch, mode_names
 from .units import cli_quantity, ureg
 
 OBJECTIVES = ("nutation", "flex", "all")
@@ -161,15 +173,14 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         values["vehicle.spin_rate"] = np.tile(spin_grid, P)
     b = make_batch(design, values, n=P * K, collect_invalid=True)
     bad = ~np.broadcast_to(b.valid, (P * K,))
-    modes = closed_forms(b)
-    roots = exact_roots(b, modes, passive=True)
-    names = [m.name for m in modes]
-    zeta = {m.name: -r.root.real / np.abs(r.root) for m, r in zip(modes, roots)}
+    cols, _ = evaluate_batch(b, net_only=True)         # the results table's net columns
+    names = mode_names(cols)
+    zeta = {n: cols[f"{n}.damping_ratio_net_exact"] for n in names}
     metrics = {}
     if objective == "nutation":
         if "nutation" not in names:
             raise ConfigError("objective 'nutation' needs a dual-spin vehicle", "--objective")
-        obj = roots[0].root.real                          # -sigma: minimise
+        obj = cols["nutation.net_root_re"]                # -sigma: minimise
     elif objective == "flex":
         flex = [zeta[n] for n in names if n != "nutation"]
         if not flex:
@@ -179,17 +190,12 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         obj = -np.min([zeta[n] for n in names], axis=0)
     lam = closed_loop_eigenvalues(b, passive=True)
     unstable = np.max(lam.real, axis=1) >= 0
-    gm, pm, wc = batch_margins(b.num, b.den, b.delay, b.plant.Izz)
+    bm = batch_margins(b.num, b.den, b.delay, b.plant.Izz)
     viol = np.where(unstable | bad, 1.0, 0.0)
-    metrics.update(phase_margin=pm, gain_margin=gm, crossover=wc)
+    metrics.update(loop_margin_metrics(bm))
     for c in constraints:
         if c.name in ("phase_margin", "gain_margin", "crossover"):
-            x = metrics[c.name]
-            scale = abs(c.value) if c.value else 1.0
-            # a small allowance absorbs the grid interpolation of batch_margins (about 1e-4)
-            d = (c.value - x) if c.op == ">=" else (x - c.value)
-            d = d + 1e-3 * max(scale, 1.0)
-            viol = viol + np.where(np.isfinite(d), np.maximum(d, 0) / scale, 1.0)
+            viol = viol + margin_violation(c, metrics[c.name])
         elif c.name == "stable_band":
             worst = _band_worst(design, values, c, len(design.vehicle.flex_modes))
             metrics["stable_band_worst_damping"] = worst
@@ -204,8 +210,44 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     return Evaluation(obj, viol, metrics)
 
 
+def loop_margin_metrics(m) -> dict:
+    """The loop-constraint quantities of :class:`~dualspin.core.margins.BatchMargins` (or one
+    :class:`~dualspin.core.margins.Margins`), with the definitions of :mod:`dualspin.core.margins`.
+
+    Returns
+    -------
+    dict
+        ``gain_margin``: ``min(gain_margin_up_db, gain_margin_down_db)`` (dB; the loop stays stable
+        for every gain change within +- this); ``gain_margin_up`` and ``gain_margin_down``;
+        ``phase_margin``: the smallest |phase margin| over every gain crossover (deg); ``crossover``:
+        python-control's gain crossover (rad/s, of the phase margin smallest in magnitude);
+        ``rigid_loop_stable`` (1.0 or 0.0). The margins are NaN where the rigid loop is unstable.
+    """
+    return {"gain_margin": np.asarray(m.two_sided_gain_margin_db, float),
+            "gain_margin_up": np.asarray(m.gain_margin_up_db, float),
+            "gain_margin_down": np.asarray(m.gain_margin_down_db, float),
+            "phase_margin": np.asarray(m.min_phase_margin_deg, float),
+            "crossover": np.asarray(m.crossover_rad_s, float),
+            "rigid_loop_stable": np.asarray(m.rigid_loop_stable, float)}
+
+
+def margin_violation(c: Constraint, x) -> np.ndarray:
+    """Normalised violation (0 where met) of a loop constraint by the metric values ``x``.
+
+    A NaN (an unstable rigid loop, or no crossover for a crossover constraint) violates by 1; an
+    infinite margin meets a lower bound. An allowance of 1e-9 of the limit (at least 1e-9) covers the
+    round-off between the batch's and ``analyze``'s refinement of the same crossings (about 1e-12).
+    """
+    x = np.asarray(x, float)
+    scale = abs(c.value) if c.value else 1.0
+    with np.errstate(invalid="ignore"):
+        d = (c.value - x) if c.op == ">=" else (x - c.value)
+    d = d + 1e-9 * max(scale, 1.0)
+    return np.where(np.isnan(d) | (d == np.inf), 1.0, np.minimum(np.maximum(d, 0.0) / scale, 1.0))
+
+
 def _band_worst(design: Design, values: dict, c: Constraint, nmodes: int) -> np.ndarray:
-    """Smallest exact damping ratio of any flexible mode over BAND_POINTS frequencies of the band."""
+    """Smallest exact net damping ratio of any flexible mode over BAND_POINTS frequencies of the band."""
     if nmodes == 0:
         raise ConfigError("stable_band needs flexible modes", "--constraint")
     n = next(iter(values.values())).size
@@ -214,11 +256,8 @@ def _band_worst(design: Design, values: dict, c: Constraint, nmodes: int) -> np.
     for i in range(nmodes):
         vals = {k: np.repeat(v, band.size) for k, v in values.items()}
         vals[f"flex_modes.{i}.frequency"] = np.tile(band, n)
-        b = make_batch(design, vals, collect_invalid=True)
-        modes = closed_forms(b)
-        k = [m.name for m in modes].index(f"flex_modes.{i}")
-        r = exact_roots(b, modes)[k].root
-        z = (-r.real / np.abs(r)).reshape(n, band.size).min(axis=1)
+        cols, _ = evaluate_batch(make_batch(design, vals, collect_invalid=True), net_only=True)
+        z = cols[f"flex_modes.{i}.damping_ratio_net_exact"].reshape(n, band.size).min(axis=1)
         worst = np.minimum(worst, z)
     return worst
 
@@ -245,7 +284,12 @@ class TuneResult:
             if c.name in ("phase_margin", "gain_margin", "crossover"):
                 v = float(m[c.name][0])
                 ok = v >= c.value if c.op == ">=" else v <= c.value
-                if not ok:
+                if not ok and c.name != "crossover" and not m["rigid_loop_stable"][0]:
+                    out.append(f"{c.name}: the rigid-body loop is unstable (needs {c.op} {c.value:g})")
+                elif not ok and c.name == "gain_margin":
+                    out.append(f"gain_margin = {v:.4g} dB (up {float(m['gain_margin_up'][0]):.4g}, down "
+                               f"{float(m['gain_margin_down'][0]):.4g}; needs both {c.op} {c.value:g})")
+                elif not ok:
                     out.append(f"{c.name} = {v:.4g} (needs {c.op} {c.value:g})")
             elif c.name == "stable_band":
                 v = float(m["stable_band_worst_damping"][0])

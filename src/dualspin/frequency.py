@@ -15,12 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.solve import closed_forms, exact_roots
+from .core.solve import closed_forms
 from .compensators import as_controller
 from .config import Design
 from .margins import Margins, rigid_loop_margins
 from .params import design_parameters, make_batch, parameter_kind
 from .plant import plant_tf
+from .results import evaluate_batch, mode_names
 
 
 @dataclass
@@ -64,10 +65,11 @@ class RootLocus:
 
 
 def root_locus(design: Design, key: str = "controller.gain", factors=(0.1, 10.0), n: int = 81) -> RootLocus:
-    """Roots of every mode as ``key`` goes from factors[0] to factors[1] times its nominal value."""
+    """Exact net roots of every mode (the results table's, as the verdicts read them) as ``key`` goes from
+    factors[0] to factors[1] times its nominal value."""
     kind = parameter_kind(design, key)
     nominal = design_parameters(design)[key]
     values = nominal * np.geomspace(factors[0], factors[1], n) if nominal else np.linspace(0, 1, n)
-    b = make_batch(design, {key: values})
-    roots = {r.name: r.root for r in exact_roots(b)}
+    cols, _ = evaluate_batch(make_batch(design, {key: values}))
+    roots = {m: cols[f"{m}.net_root_re"] + 1j * cols[f"{m}.net_root_im"] for m in mode_names(cols)}
     return RootLocus(key, kind, values, roots, nominal)

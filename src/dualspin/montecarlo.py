@@ -1,5 +1,10 @@
 """Monte Carlo over uncertain parameters: probability of instability, percentiles, worst cases.
 
+Every number comes from the one results table (:mod:`dualspin.results`):
+``p_unstable`` counts the net ``stable`` column, percentiles cover the loop-only
+and the net time constants and damping ratios, and ``worst`` lists per mode the
+:data:`N_WORST` least **net**-damped samples with their drawn parameters.
+
 ``dualspin montecarlo CONFIG --samples N --disperse KEY=normal(MEAN,SD)|uniform(LO,HI) --seed S``.
 
 Samples are drawn per chunk from ``numpy.random.default_rng([seed, chunk index])``,
@@ -113,7 +118,9 @@ class MonteCarloResult:
 
 
 def _metric_columns(cols: dict, exact: bool) -> list[str]:
-    suffix = ("tau_exact_s", "damping_ratio_exact") if exact else ("tau_closed_form_s", "damping_ratio_closed_form")
+    """Columns summarised by percentiles: loop-only and net time constants and damping ratios."""
+    kind = "exact" if exact else "closed_form"
+    suffix = (f"tau_{kind}_s", f"damping_ratio_{kind}", f"tau_net_{kind}_s", f"damping_ratio_net_{kind}")
     return [k for k in cols if k.endswith(suffix)]
 
 
@@ -146,11 +153,13 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact:
         fin = v[np.isfinite(v)]
         pct[k] = {str(p): (float(np.percentile(fin, p)) if fin.size else None) for p in PERCENTILES}
     worst = {}
-    for k, v in metrics.items():
-        if "damping_ratio" not in k:
-            continue
-        order = np.argsort(np.where(np.isfinite(v), v, np.inf), kind="stable")[:N_WORST]
-        worst[k.rsplit(".", 1)[0]] = [{"index": int(i), k.rsplit(".", 1)[1]: float(v[i]),
-                                        **{key: float(x[i]) for key, x in vals.items()}} for i in order]
+    kind = "exact" if exact else "closed_form"
+    for mode in stable:
+        net = metrics[f"{mode}.damping_ratio_net_{kind}"]          # ranked by net damping (the verdict's)
+        loop = metrics[f"{mode}.damping_ratio_{kind}"]
+        order = np.argsort(np.where(np.isfinite(net), net, np.inf), kind="stable")[:N_WORST]
+        worst[mode] = [{"index": int(i), f"damping_ratio_net_{kind}": float(net[i]),
+                        f"damping_ratio_{kind}": float(loop[i]),
+                        **{key: float(x[i]) for key, x in vals.items()}} for i in order]
     return MonteCarloResult(int(next(iter(metrics.values())).size) if metrics else 0, seed, exact, chunk, disps,
                             p_unstable, pct, worst, rejected)

@@ -2,8 +2,7 @@
 
 For each published number: the paper's value, the published formula
 (Eq. 15/25 as printed), the corrected first-order formula and the exact
-closed-loop root, with relative differences (paper-notes, "what a faithful
-implementation shows").
+closed-loop root, with relative differences (``docs/theory.md``).
 """
 
 from __future__ import annotations
@@ -134,7 +133,7 @@ def reproduce() -> Reproduction:
                     nd["tau_published_s"], nd["tau_closed_form_s"], nd["tau_exact_s"],
                     f"phi = {nd['phase_deg']:.1f} deg (third quadrant: damped), A = {nd['gain']:.3f}, "
                     f"r = {nd['r']:.4f}; the reconstructed Fig. 5 loop gives about 2 % below 134 s; "
-                    "simulated: the Fig. 7 transient (0.005 rad/s, 900 s), envelope fit",
+                    "simulated: the Fig. 7 transient (0.005 rad/s, 900 s), fitted on omega_x at the nutation frequency",
                     simulated=sim7.tau_fit))
     figs["fig6"] = sw.sweep(d, [sw.parse_vary(d, "vehicle.spin_rate=20rpm:120rpm:101"),
                                 sw.parse_vary(d, "vehicle.Ixz_payload=10slug*ft**2:40slug*ft**2:4")], exact=True)

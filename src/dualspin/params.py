@@ -13,23 +13,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compensators import STAGE_KEYS, as_controller
-from .config import FLEX_KEYS, VEHICLE_KEYS, Design
+from .compensators import STAGE_KEYS, as_controller, gain_check, stage_checks
+from .config import DAMPER_KEYS, FLEX_KEYS, VEHICLE_KEYS, Design
 from .core.charfn import Batch
 from .core.controller import poly_mul, stage_coefficients
 from .core.plant import PlantParams
 from .errors import ConfigError
 from .plant import plant_params
+from .vehicle import damper_checks, mode_checks, passive_checks, vehicle_checks
 
 
 def one_point(vehicle, controller) -> Batch:
     """The one-point batch of a vehicle and a controller (any python-control system too)."""
     c = as_controller(controller)
     p = plant_params(vehicle, passive=True)
-    one = lambda a: np.asarray(a, float)[..., None]  # noqa: E731
+    one = lambda a: None if a is None else np.asarray(a, float)[..., None]  # noqa: E731
     return Batch(1, PlantParams(p.nutation, *[one(x) for x in p[1:]]),
                  [np.array([x]) for x in c.num], [np.array([x]) for x in c.den],
-                 np.array([c.delay]), vehicle.passive is not None and vehicle.has_nutation)
+                 np.array([c.delay]), _has_passive(vehicle.passive is not None, p.has_damper, vehicle.has_nutation))
+
+
+# the damper's variable keys (a sweep or Monte Carlo may vary them); position and axis stay fixed
+DAMPER_VARIABLE = ("mass", "stiffness", "damping")
+
+
+def _has_passive(passive_table: bool, damper: bool, nutation: bool) -> bool:
+    """The batch has passive dissipation (``[passive]`` or a damper): the results table then
+    carries net roots beside the loop-only ones (a damper is locked in the loop-only model)."""
+    return nutation and (passive_table or damper)
 
 
 def design_parameters(design: Design) -> dict[str, float]:
@@ -46,6 +57,8 @@ def design_parameters(design: Design) -> dict[str, float]:
                     f"flex_modes.{i}.zeta": m.zeta})
     if v.passive is not None:
         out["passive.time_constant"] = v.passive.time_constant
+    if v.damper is not None:
+        out.update({f"damper.{k}": getattr(v.damper, k) for k in DAMPER_VARIABLE})
     if c.gain is not None:
         out["controller.gain"] = c.gain
     for i, st in enumerate(c.stages):
@@ -70,6 +83,8 @@ def parameter_kind(design: Design, key: str) -> str:
         return FLEX_KEYS[parts[2]]
     if parts[0] == "passive":
         return "time"
+    if parts[0] == "damper":
+        return DAMPER_KEYS[parts[1]]
     if key == "controller.gain":
         return "gain"
     st = design.controller.stages[int(parts[2])]
@@ -91,12 +106,31 @@ class _Checks:
         if not np.any(bad):
             return
         if self.collect:
-            self.valid &= mask
-            self.failed[key] = self.failed.get(key, 0) + int(bad.sum())
+            self._reject(key, mask)
             return
         i = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
         v = np.broadcast_to(values, mask.shape)[i]
         raise ConfigError(f"{what} at {int(bad.sum())} of {bad.size} points (first: {v:.6g} SI)", key)
+
+    def _reject(self, key, mask) -> None:
+        """Mark the failing points invalid; each point is counted once, under the first key it fails."""
+        new = self.valid & ~mask
+        if new.any():
+            self.failed[key] = self.failed.get(key, 0) + int(new.sum())
+        self.valid &= mask
+
+    def apply(self, checks) -> None:
+        """Apply :class:`~dualspin.vehicle.Check` conditions (the models' own definitions)."""
+        for c in checks:
+            mask = np.broadcast_to(c.ok, self.valid.shape)
+            bad = ~mask
+            if not np.any(bad):
+                continue
+            if self.collect:
+                self._reject(c.key, mask)
+                continue
+            i = int(np.argmax(bad.reshape(-1)))
+            raise ConfigError(f"{c.message(i)} (at {int(bad.sum())} of {bad.size} points)", c.key)
 
 
 def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: int | None = None,
@@ -121,50 +155,67 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
     nut = v.has_nutation
     _check = _Checks(shape, collect_invalid)
     Izz = g("vehicle.Izz_payload")
-    _check(Izz > 0, "vehicle.Izz_payload", Izz, "payload inertia must be positive")
-    if nut:
-        Ixx, Iyy, Izr, Ixz, spin = (g("vehicle.Ixx"), g("vehicle.Iyy"), g("vehicle.Izz_rotor"),
-                                    g("vehicle.Ixz_payload"), g("vehicle.spin_rate"))
-        for key, x in (("vehicle.Ixx", Ixx), ("vehicle.Iyy", Iyy), ("vehicle.Izz_rotor", Izr),
-                       ("vehicle.spin_rate", spin)):
-            _check(x > 0, key, x, "must be positive")
-        r = Ixz**2 / (Izz * Ixx)
-        _check(r < 1, "vehicle.Ixz_payload", Ixz, "r = Ixz^2/(Izz_payload Ixx) >= 1 (inertia not positive definite)")
-    else:
-        Ixx = Iyy = Izr = spin = np.full(shape, np.nan)
-        Ixz = np.zeros(shape)
-        r = 0.0
-    has_passive = "passive.time_constant" in p
-    if has_passive:
-        tp = g("passive.time_constant")
-        _check((tp != 0) & np.isfinite(tp), "passive.time_constant", tp, "must be non-zero")
-        sigma = 1.0 / tp
-    else:
-        sigma = np.zeros(shape)
     m = len(v.flex_modes)
     f = np.array([g(f"flex_modes.{i}.frequency") for i in range(m)]).reshape((m,) + shape)
     d2 = np.array([g(f"flex_modes.{i}.effective_inertia") for i in range(m)]).reshape((m,) + shape)
     z = np.array([g(f"flex_modes.{i}.zeta") for i in range(m)]).reshape((m,) + shape)
+    if nut:
+        Ixx, Iyy, Izr, Ixz, spin = (g("vehicle.Ixx"), g("vehicle.Iyy"), g("vehicle.Izz_rotor"),
+                                    g("vehicle.Ixz_payload"), g("vehicle.spin_rate"))
+    else:
+        Ixx = Iyy = Izr = spin = np.full(shape, np.nan)
+        Ixz = np.zeros(shape)
     for i in range(m):
-        _check(f[i] > 0, f"flex_modes.{i}.frequency", f[i], "must be positive")
-        _check(d2[i] >= 0, f"flex_modes.{i}.effective_inertia", d2[i], "must be >= 0")
-        _check((z[i] >= 0) & (z[i] < 1), f"flex_modes.{i}.zeta", z[i], "must be in [0, 1)")
-    if m:
-        big = int(np.argmax([np.max(x) for x in d2]))
-        _check(r + (d2 / Izz).sum(0) < 1, f"flex_modes.{big}.effective_inertia", d2[big],
-               "r + sum(delta_f^2/Izz_payload) >= 1 (mass matrix not positive definite)")
+        _check.apply(mode_checks(f"flex_modes.{i}.", f[i], d2[i], z[i]))
+    _check.apply(vehicle_checks(Izz, nut, Ixx, Iyy, Izr, Ixz, spin, list(d2)))
+    has_passive = "passive.time_constant" in p
+    if has_passive:
+        tp = g("passive.time_constant")
+        _check.apply(passive_checks("passive.time_constant", tp))
+        with np.errstate(divide="ignore"):
+            sigma = 1.0 / tp
+    else:
+        sigma = np.zeros(shape)
     h = Izr * spin if nut else np.zeros(shape)
-    plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f)
+    damper = _damper(v, g, shape, _check, Ixx, Iyy, Izz, Ixz) if (v.damper is not None and nut) else (None,) * 5
+    plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f, *damper)
     raw = lambda k, default=0.0: np.asarray(p.get(k, default), float)  # noqa: E731
     num, den, delay = _controller(design, raw, shape, _check)
-    flat = lambda a: np.asarray(a).reshape(np.shape(a)[:np.ndim(a) - len(shape)] + (N,))  # noqa: E731
+
+    def flat(a):
+        return None if a is None else np.asarray(a).reshape(np.shape(a)[:np.ndim(a) - len(shape)] + (N,))
     keep = lambda c: np.asarray(c) if np.ndim(c) == 0 else flat(np.broadcast_to(c, shape))  # noqa: E731
     b = Batch(N, PlantParams(nut, *[flat(x) for x in plant[1:]]), [keep(c) for c in num],
-              [keep(c) for c in den], keep(delay), has_passive,
+              [keep(c) for c in den], keep(delay), _has_passive(has_passive, plant.has_damper, nut),
               {k: flat(np.broadcast_to(val, shape)) for k, val in values.items()})
     b.valid = flat(_check.valid)
     b.invalid = _check.failed
     return b
+
+
+def _damper(v, g, shape, _check, Ixx, Iyy, Izz, Ixz):
+    """The damper's arrays for :class:`PlantParams` (a leading axis of one damper; position and
+    axis fixed, broadcast over the points), each point checked: mass and stiffness positive,
+    damping >= 0, and the rigid remainder J - m (|b|^2 I - b b^T) positive definite (the vehicle
+    inertias include the damper mass at rest)."""
+    dm = v.damper
+    mass, k, c = g("damper.mass"), g("damper.stiffness"), g("damper.damping")
+    _check.apply(damper_checks("damper.", mass, k, c))
+    b = np.asarray(dm.position, float)
+    n = np.asarray(dm.axis, float)
+    J = np.zeros(shape + (3, 3))
+    J[..., 0, 0], J[..., 1, 1], J[..., 2, 2] = Ixx, Iyy, Izz
+    J[..., 0, 2] = J[..., 2, 0] = -Ixz
+    J = J - mass[..., None, None] * (b @ b * np.eye(3) - np.outer(b, b))
+    with np.errstate(invalid="ignore"):
+        pd = np.linalg.eigvalsh(np.where(np.isfinite(J), J, 0.0))[..., 0] > 0
+    _check(pd, "damper.mass", mass, "leaves a rigid remainder J - m(|b|^2 I - b b^T) that is not positive "
+           "definite (the vehicle inertias must include the damper mass)")
+    vec = lambda x: np.broadcast_to(x.reshape((1, 3) + (1,) * len(shape)), (1, 3) + shape)  # noqa: E731
+    # points that failed a check (collected, not raised) get harmless stand-ins: their results are
+    # meaningless anyway, and sqrt(m) of a negative mass must not poison the whole batch
+    mass, k, c = np.where(mass > 0, mass, 1.0), np.where(k > 0, k, 1.0), np.where(c >= 0, c, 0.0)
+    return mass[None], vec(b), vec(n), k[None], c[None]
 
 
 def _controller(design: Design, g, shape, _check):
@@ -174,7 +225,7 @@ def _controller(design: Design, g, shape, _check):
     if c.gain is None:  # a python-control system: fixed polynomials
         return list(c.num), list(c.den), np.asarray(c.delay)
     gain = g("controller.gain")
-    _check((gain != 0) & np.isfinite(gain), "controller.gain", gain, "must be non-zero")
+    _check.apply([gain_check(gain)])
     num, den, delay = [gain], [1.0], np.asarray(0.0)
     for i, st in enumerate(c.stages):
         key = f"controller.stages.{i}"
@@ -184,8 +235,7 @@ def _controller(design: Design, g, shape, _check):
                 prm[k] = [g(f"{key}.{k}.{j}") for j in range(len(st.params[k]))]
             else:
                 prm[k] = g(f"{key}.{k}")
-                ok = prm[k] >= 0 if kind in ("dimensionless",) or st.type == "delay" else prm[k] > 0
-                _check(ok, f"{key}.{k}", prm[k], "must be positive" if not kind == "dimensionless" else "must be >= 0")
+        _check.apply(stage_checks(st.type, prm, key))
         if st.type == "delay":
             delay = delay + prm["time"]
             continue

@@ -19,16 +19,24 @@ __all__ = ["MODELS", "plant_params", "stiffness_polynomials", "plant_tf", "eq6_t
 
 
 def plant_params(vehicle: DualSpinVehicle, passive: bool = True) -> PlantParams:
-    """The :class:`PlantParams` of one vehicle (0-d arrays)."""
+    """The :class:`PlantParams` of one vehicle (0-d arrays; the damper's with a leading axis of one).
+
+    ``passive``: with the passive dissipation, the equivalent damping of ``[passive]`` and the
+    ``[damper]`` degree of freedom; without it the damper is locked at rest (its mass stays in the
+    inertias), see :meth:`~dualspin.core.plant.PlantParams.without_dissipation`.
+    """
     v = vehicle
     nut = v.has_nutation
     sig = v.passive.rate if (passive and v.passive and nut) else 0.0
     f = np.array
     m = v.flex_modes
+    dm = v.damper if (passive and nut) else None
+    damper = ((f([dm.mass]), f([dm.position]), f([dm.axis]), f([dm.stiffness]), f([dm.damping]))
+              if dm is not None else (None,) * 5)
     return PlantParams(nut, f(v.Izz_payload), f(v.Ixx if nut else np.nan), f(v.Iyy if nut else np.nan),
                        f(v.Ixz_payload), f(v.rotor_momentum), f(sig),
                        f([x.effective_inertia for x in m], float), f([x.zeta for x in m], float),
-                       f([x.omega for x in m], float))
+                       f([x.omega for x in m], float), *damper)
 
 
 def stiffness_polynomials(vehicle: DualSpinVehicle, model: str = "coupled",
@@ -40,7 +48,11 @@ def stiffness_polynomials(vehicle: DualSpinVehicle, model: str = "coupled",
 
 
 def plant_tf(vehicle: DualSpinVehicle, model: str = "coupled", passive: bool = True) -> control.TransferFunction:
-    """theta_z / T_z with every mode: exact coupled (default) or Eq. (24)'s product."""
+    """theta_z / T_z with every mode: exact coupled (default) or Eq. (24)'s product. With a
+    ``[damper]`` (and ``passive``) the coupled plant comes from :func:`state_space`, which carries the
+    damper's degree of freedom (no dipole form); Eq. (24) is the paper's plant, without it."""
+    if model == "coupled" and passive and vehicle.damper is not None:
+        return control.tf(state_space(vehicle, passive=True))
     W, S = stiffness_polynomials(vehicle, model, passive)
     return control.tf(W, vehicle.Izz_payload * np.polymul([1.0, 0.0, 0.0], S))
 
@@ -79,14 +91,17 @@ def _need_nutation(vehicle):
         raise ValueError("a single-axis body has no nutation mode")
 
 
-def state_names(vehicle: DualSpinVehicle, rotor: bool = False) -> list[str]:
-    """State order of :func:`state_space` (:func:`dualspin.core.plant.state_names`)."""
-    names = core_plant.state_names(vehicle.has_nutation, len(vehicle.flex_modes))
+def state_names(vehicle: DualSpinVehicle, rotor: bool = False, passive: bool = True) -> list[str]:
+    """State order of :func:`state_space` (:func:`dualspin.core.plant.state_names`); the damper's
+    displacement ``u0`` and rate ``u0_dot`` with ``passive`` (a locked damper has no state)."""
+    nd = 1 if (passive and vehicle.damper is not None and vehicle.has_nutation) else 0
+    names = core_plant.state_names(vehicle.has_nutation, len(vehicle.flex_modes), nd)
     return names + (["omega_s"] if rotor and vehicle.has_nutation else [])
 
 
 def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = False) -> control.StateSpace:
-    """Linear state space of Eqs. (1)-(4) plus hybrid-coordinate modes, input T_z, output theta_z.
+    """Linear state space of Eqs. (1)-(4) plus hybrid-coordinate modes (and the payload damper's
+    displacement with ``passive``), input T_z, output theta_z.
 
     Built from the mass matrix, independently of :func:`plant_tf`::
 
@@ -94,6 +109,7 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
         Iyy w'y                        =  h wx - Iyy sigma wy      (2)
         -Ixz w'x + Izz w'z + sum d_i q''_i = T_z                   (3)
         d_i w'z + q''_i + 2 z_i w_i q'_i + w_i^2 q_i = 0            (hybrid coordinates)
+        g . w' + m u'' + c u' + k u = 0, g = m (b x n)             (damper; its g u'' enters 1-3)
         Izz^R w's = -T_z                                           (4, only if ``rotor``)
 
     with h = Izz^R omega_so, d_i = delta_i and sigma = 1/tau_passive (if
@@ -103,7 +119,7 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
     """
     A, B, iz = state_matrices(plant_params(vehicle, passive))
     B = B[:, None]
-    names = state_names(vehicle)
+    names = state_names(vehicle, passive=passive)
     C = np.zeros((1, len(names)))
     C[0, iz] = 1.0
     if rotor and vehicle.has_nutation:

@@ -55,9 +55,10 @@ def _twin(y: str) -> str:
     return y
 
 
-def sweep_figure(result, y: str | None = None, title: str | None = None):
+def sweep_figure(result, y: str | None = None, title: str | None = None, extra=()):
     """y against the first key, one curve per value of the second key (further keys at their
-    first value); stability boundaries of the first curve marked."""
+    first value); stability boundaries of the first curve marked; ``extra`` columns dashed beside y
+    (one-key sweeps)."""
     y = y or default_y(result)
     if y not in result.columns:
         raise KeyError(y)
@@ -75,6 +76,11 @@ def sweep_figure(result, y: str | None = None, title: str | None = None):
         ax.legend(fontsize=8, ncol=2 if ax1.n > 6 else 1)
     else:
         ax.plot(ax0.values * fx, data[0] * fy, color="C0", label=y)
+        for k, col in enumerate(extra):
+            ax.plot(ax0.values * fx, np.asarray(result.columns[col], float) * fy, color=f"C{k + 1}", ls="--",
+                    label=col)
+        if extra:
+            ax.legend(fontsize=8)
     first = {a.key: float(a.values[0]) for a in result.axes[1:]}
     for b in result.boundaries:
         if b["result"] == _twin(y) and b["at"] == first:
@@ -127,8 +133,9 @@ def transient_figure(sim, title: str | None = None, analysis=None):
             ax.plot(t, sim.omega[:, 1], lw=0.6, label=r"$\omega_y$", alpha=0.7)
             f = sim.nutation_fit
             if f is not None:
-                env = np.max(np.abs(sim.omega[t >= f.t_start, 0][:50])) * np.exp(-(t - f.t_start) / f.tau)
-                m = t >= f.t_start
+                a0 = f.amplitude if np.isfinite(f.amplitude) else np.max(np.abs(sim.omega[t >= f.t_start, 0][:50]))
+                env = a0 * np.exp(-(t - f.t_start) * f.rate)
+                m = (t >= f.t_start) & (t <= f.t_end)
                 ax.plot(t[m], env[m], "k--", lw=0.9, label=f"fit: tau = {f.tau:.4g} s")
                 ax.plot(t[m], -env[m], "k--", lw=0.9)
             ax.set_ylabel("rate [rad/s]")

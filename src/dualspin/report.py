@@ -15,6 +15,7 @@ import math
 
 from . import __version__, plots
 from .analysis import MODELS
+from .textout import loop_rows, verdict_summary
 from .params import design_parameters, parameter_kind
 from .units import si_unit
 from .vehicle import SLUG_FT2
@@ -75,10 +76,12 @@ def _results_rows(ad: dict) -> list:
         rows.append([html.escape(name), _num(d[ck], "{:.4g}"), _num(d["gain"], "{:.4g}"),
                      _num(d["phase_deg"], "{:.1f}", "deg"),
                      _num(d["tau_published_s"], unit="s"), _num(d["tau_closed_form_s"], unit="s"),
-                     _num(d["tau_exact_s"], unit="s"),
+                     _num(d["tau_exact_s"], unit="s"), _num(d["tau_net_exact_s"], unit="s"),
                      _num(100 * d["damping_ratio_published"], "{:.4f}", "%"),
                      _num(100 * d["damping_ratio_closed_form"], "{:.4f}", "%"),
-                     _num(100 * d["damping_ratio_exact"], "{:.4f}", "%"), _num(d["stable"])])
+                     _num(100 * d["damping_ratio_exact"], "{:.4f}", "%"),
+                     _num(100 * d["damping_ratio_net_exact"], "{:.4f}", "%"),
+                     html.escape(d["verdict"]["loop_effect"]), _num(d["stable"])])
     return rows
 
 
@@ -136,34 +139,36 @@ def render_html(review, progress=None) -> str:
              f"<p class='meta'>dualspin {__version__} &middot; {html.escape(d.source)} &middot; "
              f"{_dt.datetime.now().strftime('%Y-%m-%d %H:%M')} &middot; method of Slafer &amp; Marbach (1975)</p>",
              "<h2>Verdict</h2><div class='verdicts'>"]
-    for v in review.verdicts:
-        items = "".join(f"<li>{html.escape(x)}</li>" for x in v["advice"])
-        parts.append(f"<div class='card {'ok' if v['stable'] else 'bad'}'><h3>{html.escape(v['headline'])}</h3>"
+    for label, md in review.verdicts:
+        head, bullets = verdict_summary(label, md)
+        items = "".join(f"<li>{html.escape(x)}</li>" for x in bullets)
+        parts.append(f"<div class='card {'ok' if md['verdict']['stable'] else 'bad'}'><h3>{html.escape(head)}</h3>"
                      f"<ul>{items}</ul></div>")
     loop_ok = lp["closed_loop_stable"]
+    margins = "".join(f"<li>{html.escape(k)}: {html.escape(v)}</li>" for k, v in loop_rows(lp)[:-1])
     parts.append(f"<div class='card {'ok' if loop_ok else 'bad'}'><h3>Whole closed loop: "
                  f"{'every root stable' if loop_ok else 'UNSTABLE: at least one closed-loop root in the right half plane'}"
-                 f"</h3><ul><li>Rigid-body loop margins: gain {_num(lp['gain_margin_db'], '{:.2f}', 'dB')}, "
-                 f"phase {_num(lp['phase_margin_deg'], '{:.1f}', 'deg')} at crossover "
-                 f"{_num(lp['crossover_rad_s'], '{:.4g}', 'rad/s')}.</li></ul></div></div>")
+                 f"</h3><ul>{margins}</ul></div></div>")
     parts.append("<h2>Vehicle and loop</h2>" + _table(["quantity", "as designed", "SI / derived"], _vehicle_rows(d)))
-    parts.append(_table(["loop (rigid body H = G/(Izz s^2))", "value"], [
-        ["gain margin (closest)", _num(lp["gain_margin_db"], "{:.2f}", "dB")],
-        ["upper / lower gain margin", f"{_num(lp['upper_gain_margin_db'], '{:.2f}', 'dB')} / "
-                                      f"{_num(lp['lower_gain_margin_db'], '{:.2f}', 'dB')}"],
-        ["phase margin", _num(lp["phase_margin_deg"], "{:.2f}", "deg")],
-        ["gain crossover", _num(lp["crossover_rad_s"], "{:.4g}", "rad/s")],
-        ["closed loop stable (all roots)", _num(lp["closed_loop_stable"])],
-        ["largest real part of the closed-loop roots", _num(lp["max_real_part"], "{:.4g}", "1/s")]]))
+    parts.append(_table(["loop (rigid body H = G/(Izz s^2))", "value"],
+                        [[html.escape(k), html.escape(v)] for k, v in loop_rows(lp)]
+                        + [["largest real part of the closed-loop roots", _num(lp["max_real_part"], "{:.4g}", "1/s")]]))
     parts.append("<h2>Results: published, corrected and exact</h2>")
     parts.append(_table(["mode", "r or rho", "A", "phi", "tau published", "tau corrected", "tau exact",
-                         "zeta published", "zeta corrected", "zeta exact", "stable"], _results_rows(ad)))
+                         "tau net exact", "zeta published", "zeta corrected", "zeta exact", "zeta net exact",
+                         "loop", "stable (net)"], _results_rows(ad)))
+    parts.append("<p class='meta'>Published, corrected and exact: the despin loop's own interaction (a flexible "
+                 "mode's with its structural damping); net: with passive damping, dampers and structural damping. "
+                 "'loop': whether the loop damps or drives the mode (sign of its contribution to the exact root).</p>")
     smp = ad.get("sampled")
     if smp:
         parts.append(f"<h2>Sampled-data controller (T = {smp['sample_time_s']:g} s)</h2>")
-        parts.append(_table(["mode", "tau exact, z-domain", "sampled closed form", "continuous exact", "stable"],
+        parts.append(_table(["mode", "tau exact, z-domain", "tau net exact, z-domain", "sampled closed form",
+                             "continuous exact", "continuous net exact", "stable (net)"],
                             [[html.escape(m["name"]), _num(m["tau_exact_s"], unit="s"),
+                              _num(m["tau_net_exact_s"], unit="s"),
                               _num(m["tau_closed_form_s"], unit="s"), _num(m["tau_continuous_exact_s"], unit="s"),
+                              _num(m["tau_continuous_net_exact_s"], unit="s"),
                               _num(m["stable"])] for m in smp["modes"]]))
         parts.append(f"<p class='meta'>compute delay {smp['compute_delay_s']:g} s, Nyquist "
                      f"{smp['nyquist_rad_s']:.4g} rad/s; closed loop stable (z-domain): "
@@ -182,12 +187,16 @@ def render_html(review, progress=None) -> str:
     parts.append(_figure(plots.nichols_figure(review.response), "Nichols chart of H(jw): each mode's point must lie "
                          "in the shaded band for the coupling to damp.", "Nichols chart"))
     step()
-    parts.append(_figure(plots.locus_figure(review.locus), f"Exact closed-loop roots of each mode as "
+    parts.append(_figure(plots.locus_figure(review.locus), f"Exact net closed-loop roots of each mode (as the verdicts read them) as "
                          f"{review.locus.key} goes from 0.1 to 10 times nominal (star: nominal).", "Root locus"))
     for key, sw in review.sweeps.items():
         if key == "spin":
-            fig = plots.sweep_figure(sw, "nutation.tau_exact_s", title="Nutation time constant vs spin rate (Fig. 6)")
-            cap = "Exact nutation time constant against rotor spin rate around the design (Fig. 6)."
+            net = d.vehicle.passive is not None or d.vehicle.damper is not None
+            fig = plots.sweep_figure(sw, "nutation.tau_net_exact_s" if net else "nutation.tau_exact_s",
+                                     title="Nutation time constant vs spin rate (Fig. 6)",
+                                     extra=["nutation.tau_exact_s"] if net else ())
+            cap = ("Exact nutation time constant against rotor spin rate around the design (Fig. 6)"
+                   + (": net of passive damping (solid) and the despin loop alone (dashed)." if net else "."))
         else:
             i = key[4:]
             fig = plots.sweep_figure(sw, f"flex_modes.{i}.damping_ratio_exact",

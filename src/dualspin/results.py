@@ -73,7 +73,8 @@ def _mode_columns(m, root, root_net, root_open, root24) -> dict:
     c = {}
     if m.is_nutation:
         tp, tc = m.tau_published, m.tau_corrected
-        tnet = ix.tau_net(tc, m.tau_extra)
+        sink = m.tau_sink if m.tau_sink is not None else np.full(np.shape(tc), np.inf)
+        tnet = ix.tau_net(ix.tau_net(tc, m.tau_extra), sink)      # Eq. 20 with the dampers' energy sink
         c.update({"r": m.coupling, "frequency_rad_s": m.omega})
     else:
         c.update({"frequency_hz": m.omega / (2 * np.pi), "rho": m.coupling, "zeta_structural": m.zeta,
@@ -94,15 +95,20 @@ def _mode_columns(m, root, root_net, root_open, root24) -> dict:
             c["tau_high_gain_s"] = ix.tau_high_gain(m.coupling, m.omega, A_bar_, phi_)
             c["tau_low_gain_s"] = ix.tau_low_gain(m.coupling, m.omega, A_bar_, phi_)
         c["tau_passive_s"] = np.where(np.isinf(m.tau_extra), np.nan, m.tau_extra)   # nan: no passive damping
+        c["energy_sink_tau_s"] = np.where(np.isinf(sink), np.nan, sink)              # nan: no damper
+        c["energy_sink_coupling"] = (m.sink_coupling if m.sink_coupling is not None
+                                     else np.full(np.shape(tc), np.nan))
         c["tau_net_s"] = tnet
-        c["gyrostat_condition_met"] = ix.gyrostat_stable(tc, m.tau_extra)
+        if np.any(np.isfinite(m.tau_extra)):          # Eq. 23 applies with passive damping only
+            c["gyrostat_condition_met"] = ix.gyrostat_stable(tc, m.tau_extra)
     stable = tnet > 0
     if root is not None:
         s = root.root
-        sn = root_net.root if root_net is not None else s
         c.update({"tau_exact_s": tau_of_root(s), "damping_ratio_exact": damping_ratio_of_root(s),
-                  "root_re": s.real, "root_im": s.imag, "root_method": root.method,
-                  "tau_net_exact_s": tau_of_root(sn), "damping_ratio_net_exact": damping_ratio_of_root(sn),
+                  "root_re": s.real, "root_im": s.imag, "root_method": root.method})
+    if root is not None or root_net is not None:
+        sn = root_net.root if root_net is not None else root.root
+        c.update({"tau_net_exact_s": tau_of_root(sn), "damping_ratio_net_exact": damping_ratio_of_root(sn),
                   "net_root_re": sn.real, "net_root_im": sn.imag})
         if root24 is not None:
             c["tau_exact_eq24_s"] = tau_of_root(root24.root)
@@ -171,6 +177,9 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
     net_rate = -d["net_root_re"]
     other = net_rate - rate                        # passive / structural contribution
     other_name = "structural damping" if coupling_key == "rho" else passive_name
+    if other < 0:
+        other_name = other_name.replace("passive damping", "passive dedamping").replace(
+            "structural damping", "structural dedamping")
     stable = bool(d["stable"])
     if stable:
         limited_by = ("loop" if rate >= other else other_name) if effect == "damps" else other_name
@@ -184,11 +193,15 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
         limited_by = "loop" if -rate >= -other else other_name
     advice = []
     phi, w = d["phase_deg"], d["root_frequency_rad_s"]
-    if effect == "drives":
+    in_band = 180.0 < phi < 360.0
+    if effect == "drives" and not in_band:
         advice.append(f"the loop phase at the mode is {phi:.1f} deg, outside the damping band 180-360 deg: add "
-                      f"{180 - phi if phi < 180 else 360 - phi + 180:.0f} deg of lead or "
-                      f"{phi if phi < 180 else phi - 360:.0f} deg of lag at {w:.4g} rad/s (a notch or lead/lag "
+                      f"{180 - phi:.0f} deg of lead or {phi:.0f} deg of lag at {w:.4g} rad/s (a notch or lead/lag "
                       "stage) to make the loop damp it")
+    elif effect != "none" and (effect == "damps") != in_band:
+        advice.append(f"the loop {effect} the mode although the first-order phase rule (phi = {phi:.1f} deg) says "
+                      f"it {'damps' if in_band else 'drives'}: the coupling is beyond first order here; follow the "
+                      "exact root locus")
     elif effect == "damps":
         advice.append(f"the loop phase at the mode is {phi:.1f} deg, inside the damping band: {phi - 180:.1f} deg "
                       f"more lag or {360 - phi:.1f} deg more lead at {w:.4g} rad/s would take it out")
@@ -197,8 +210,13 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
         advice.append(f"{'raising' if up else 'lowering'} the loop gain increases the net decay rate "
                       f"(d sigma/d ln K = {gain_slope:+.3g} 1/s along the exact root locus)")
     if not stable and other < 0 and effect == "damps":
-        advice.append(f"the loop's damping ({rate:.3g} 1/s) is smaller than the {other_name}'s dedamping "
-                      f"({-other:.3g} 1/s, Eq. 23): it must exceed it")
+        advice.append(f"the loop's damping rate ({rate:.3g} 1/s) is smaller than the {other_name} rate "
+                      f"({-other:.3g} 1/s): the loop must exceed it (Eq. 23)")
+    tcf = d.get("tau_net_closed_form_s")
+    if tcf is not None and math.isfinite(tcf) and (tcf > 0) != stable:
+        advice.append(f"the first-order theory (net closed form, Eqs. 20-23) predicts "
+                      f"{'stable' if tcf > 0 else 'unstable'} (tau_net {tcf:.4g} s) but the exact root is "
+                      f"{'stable' if stable else 'unstable'}: the margin is inside the first-order error")
     if not coupled:
         advice.append(f"{coupling_key} = 0: the loop does not couple to this mode")
     return {"stable": stable, "loop_effect": effect, "limited_by": limited_by, "advice": advice}
@@ -206,15 +224,19 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
 
 # --- evaluating a batch ---------------------------------------------------------------------------
 
-def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues: bool = False):
+def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues: bool = False, net_only: bool = False):
     """The results table of the batch ``b``: closed forms, and with ``exact`` the exact loop-only,
     net and loop-open roots. Returns ``(columns, roots)`` with ``roots`` = (loop, net) lists of
     :class:`~dualspin.core.solve.RootArrays` (None without ``exact``; net is None without passive
     damping). ``eigenvalues`` also reports each root's separation from the other closed-loop roots
-    (an eigenvalue problem per point: for single designs)."""
+    (an eigenvalue problem per point: for single designs). ``net_only`` solves the net roots alone
+    (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work)."""
     modes = closed_forms(b)
     if not exact:
         return mode_table(modes), None
+    if net_only:
+        net = exact_roots(b, modes, passive=True)
+        return mode_table(modes, None, net), (None, net)
     eig = (lambda passive: closed_loop_eigenvalues(b, passive)) if eigenvalues else (lambda passive: None)
     loop = exact_roots(b, modes, passive=False, eigenvalues=eig(False))
     net = exact_roots(b, modes, passive=True, eigenvalues=eig(True)) if b.has_passive else None

@@ -1,9 +1,9 @@
 """Everything a design review needs, computed once: the inputs to ``dualspin report``.
 
-:func:`build_review` runs the analysis, the loop response, a root locus, the
-sweeps of Figs. 6 and 9 around the design, and a time response; :func:`verdict`
-turns one mode's results into plain language (stable or not, how strongly,
-which way to move gain or phase, the margin to instability).
+:func:`build_review` runs the analysis (whose rows carry each mode's verdict,
+:func:`dualspin.results.verdict`), the loop response, a root locus, the sweeps
+of Figs. 6 and 9 around the design, and a time response. Nothing here decides
+a verdict or recomputes a number of the analysis.
 """
 
 from __future__ import annotations
@@ -19,50 +19,6 @@ from .config import Design
 from .frequency import LoopResponse, RootLocus, loop_response, root_locus
 
 
-def best_phase_deg(A_bar: float) -> float:
-    """The phase that minimises |M(A-bar, phi)| for a given gain: cos phi* = -2 A / (1 + A^2),
-    phi* in (180, 270] deg (from dM/dphi = 0 in Eq. 17)."""
-    return 180.0 + math.degrees(math.acos(min(1.0, 2 * A_bar / (1 + A_bar**2))))
-
-
-def verdict(name: str, d: dict, coupling_key: str) -> dict:
-    """Plain-language verdict for one mode's result dictionary (``analyze --json`` section)."""
-    phi = d["phase_deg"]
-    A = d["gain_bar"]
-    zeta = d["damping_ratio_exact"]
-    tau = d["tau_exact_s"]
-    stable = d["stable"]
-    coupled = d[coupling_key] > 0 and math.isfinite(tau)
-    lines = []
-    if not coupled:
-        headline = f"{name}: not coupled to the loop ({coupling_key} = 0): the loop neither damps nor drives it."
-    elif stable:
-        headline = (f"{name}: STABLE, damped by the loop with tau = {tau:.4g} s "
-                    f"(damping ratio {100 * zeta:.3g} %).")
-    else:
-        headline = (f"{name}: UNSTABLE, driven by the loop: it grows with time constant {abs(tau):.4g} s "
-                    f"(damping ratio {100 * zeta:.3g} %).")
-    if coupled:
-        w = d["root_frequency_rad_s"]
-        if 180 < phi < 360:
-            lines.append(f"The loop phase at the mode is {phi:.1f} deg, inside the damping band 180-360 deg. "
-                         f"Margin to instability: {phi - 180:.1f} deg of added phase lag, or {360 - phi:.1f} deg "
-                         f"of lead, at {w:.4g} rad/s would take it out; gain alone never changes the sign.")
-        else:
-            lines.append(f"The loop phase at the mode is {phi:.1f} deg, outside the damping band 180-360 deg: "
-                         f"add at least {180 - phi:.0f} deg of phase lead (or {phi:.0f} deg of lag) at "
-                         f"{w:.4g} rad/s, e.g. with a notch or lead/lag stage, to make the coupling damp.")
-        target = best_phase_deg(A)
-        lines.append(f"Loop gain at the mode A-bar = {A:.3g}: "
-                     + ("raise it toward 1 for stronger coupling" if A < 0.8 else
-                        "lower it toward 1 for stronger coupling" if A > 1.25 else
-                        "close to the optimum A-bar = 1")
-                     + f"; for this gain the strongest damping is at phi = {target:.0f} deg.")
-        lines.append(f"First-order prediction: tau = {d['tau_closed_form_s']:.4g} s (corrected), "
-                     f"{d['tau_published_s']:.4g} s (as published); exact {tau:.4g} s.")
-    return {"mode": name, "stable": bool(stable), "headline": headline, "advice": lines}
-
-
 @dataclass
 class Review:
     """The computed contents of a design report."""
@@ -74,7 +30,7 @@ class Review:
     fig3: dict
     sweeps: dict = field(default_factory=dict)
     simulation: object = None
-    verdicts: list = field(default_factory=list)
+    verdicts: list = field(default_factory=list)      # (label, the mode's analyze row with its verdict)
 
 
 def build_review(design: Design, progress=None, simulate_model: str = "linear",
@@ -116,7 +72,7 @@ def build_review(design: Design, progress=None, simulate_model: str = "linear",
     step()
     verdicts = []
     if ad["nutation"]:
-        verdicts.append(verdict("Nutation", ad["nutation"], "r"))
+        verdicts.append(("Nutation", ad["nutation"]))
     for i, f in enumerate(ad["flex_modes"]):
-        verdicts.append(verdict(f"Flexible mode {i} ({f['frequency_hz']:.5g} Hz)", f, "rho"))
+        verdicts.append((f"Flexible mode {i} ({f['frequency_hz']:.5g} Hz)", f))
     return Review(design, a, resp, locus, fig3, sweeps, sim, verdicts)

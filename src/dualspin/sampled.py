@@ -18,8 +18,10 @@ import numpy as np
 
 from .compensators import Controller, Sampling
 from .core import sampled as zcore
+from .core.margins import Margins, discrete_loop_margins
 from .core.solve import damping_ratio_of_root, tau_of_root
 from .errors import ConfigError
+from .margins import loop_dict
 from .plant import plant_params
 from .vehicle import DualSpinVehicle
 
@@ -82,6 +84,37 @@ def sampled_closed_form(vehicle: DualSpinVehicle, controller: Controller, sampli
                                      sampling.sample_time, sampling.compute_delay, mode)
 
 
+def rigid_loop_z(Izz_payload: float, controller: Controller, sampling: Sampling) -> control.StateSpace:
+    """The discrete rigid-body loop L(z) = G_d(z) P_d(z): the Tustin controller and the payload
+    1/(Izz^P s^2) discretised exactly under the zero-order hold with the computation delay tau_d
+    (the hold of :mod:`dualspin.core.sampled`: Phi = [[1, T], [0, 1]],
+    Gamma0 = [h^2/2, h]/Izz^P with h = T - tau_d, Gamma1 = [[1, h], [0, 1]] [tau_d^2/2, tau_d]/Izz^P)."""
+    T, td = sampling.sample_time, sampling.compute_delay
+    h = T - td
+    Phi = np.array([[1.0, T], [0.0, 1.0]])
+    G0 = np.array([h * h / 2, h]) / Izz_payload
+    G1 = np.array([[1.0, h], [0.0, 1.0]]) @ np.array([td * td / 2, td]) / Izz_payload
+    if td > 0:                                       # the held u[k-1] is a state
+        A = np.zeros((3, 3))
+        A[:2, :2], A[:2, 2] = Phi, G1
+        Pd = control.ss(A, np.array([[G0[0]], [G0[1]], [1.0]]), [[1.0, 0.0, 0.0]], [[0.0]], T)
+    else:
+        Pd = control.ss(Phi, G0.reshape(2, 1), [[1.0, 0.0]], [[0.0]], T)
+    return discrete_controller(controller, sampling) * Pd
+
+
+def sampled_loop_margins(Izz_payload: float, controller: Controller, sampling: Sampling) -> Margins:
+    """Margins of the discrete rigid-body loop (:func:`rigid_loop_z`), with the keys and conventions of
+    :mod:`dualspin.core.margins`; frequencies in rad/s up to the Nyquist frequency pi/T
+    (:func:`dualspin.core.margins.discrete_loop_margins`)."""
+    L = rigid_loop_z(Izz_payload, controller, sampling)
+    roots = np.concatenate([np.roots(controller.num), np.roots(controller.den)])
+    mags = np.abs(roots)[np.abs(roots) > 0]
+    w_lo = 1e-4 * min(float(mags.min()) if mags.size else 1.0, 1.0)
+    return discrete_loop_margins(np.asarray(L.A), np.asarray(L.B), np.asarray(L.C), np.asarray(L.D),
+                                 sampling.sample_time, w_lo)
+
+
 @dataclass(frozen=True)
 class SampledMode:
     """One mode of the sampled loop: exact roots (s-plane, loop only and net) and the sampled closed form."""
@@ -97,6 +130,7 @@ class SampledMode:
         tau, tau_net = float(tau_of_root(self.root)), float(tau_of_root(self.net_root))
         tcf = self.tau_closed_form
         return {"name": self.name, "root": {"re": self.root.real, "im": self.root.imag},
+                "net_root": {"re": self.net_root.real, "im": self.net_root.imag},
                 "tau_exact_s": tau, "damping_ratio_exact": float(damping_ratio_of_root(self.root)),
                 "tau_net_exact_s": tau_net, "damping_ratio_net_exact": float(damping_ratio_of_root(self.net_root)),
                 "tau_closed_form_s": tcf, "tau_continuous_exact_s": self.tau_continuous_exact,
@@ -117,7 +151,9 @@ def analyze_sampled(vehicle: DualSpinVehicle, controller: Controller, continuous
     for k, (name, s) in enumerate(modes.items()):
         out.append(SampledMode(name, s, modes_net[name], sampled_closed_form(vehicle, controller, smp, k, Gd),
                                *continuous[k]).to_dict())
+    loop = loop_dict(s_all, sampled_loop_margins(vehicle.Izz_payload, controller, smp))
     return {"sample_time_s": smp.sample_time, "compute_delay_s": smp.compute_delay, "prewarp_rad_s": smp.prewarp,
             "nyquist_rad_s": math.pi / smp.sample_time, "modes": out,
             "closed_loop_stable": bool(np.all(np.abs(np.exp(s_all * smp.sample_time)) < 1 - 1e-12)),
+            "loop": loop,
             "warnings": notes or [str(w.message) for w in caught]}

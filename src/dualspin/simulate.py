@@ -2,29 +2,36 @@
 
 * ``linear``: the closed loop of Eqs. (1)-(4) plus hybrid-coordinate modes plus
   the controller, from the same state matrices the analysis uses
-  (:func:`dualspin.batch.closed_loop_matrices`), augmented with the transverse
+  (:func:`dualspin.core.solve.closed_loop_matrices`), augmented with the transverse
   attitude angles and the rotor rate for the momentum check, and propagated
   exactly by the matrix exponential on the output grid.
 * ``nonlinear``: quaternion attitude, full gyroscopic terms, rotor rate,
-  sensed azimuth, modes and a physical damper (:mod:`dualspin.nonlinear`).
+  sensed azimuth, modes and a physical damper (:mod:`dualspin.core.nonlinear`).
+* with ``controller.sample_time``, either plant with the digital controller.
 
-The transients are then measured (:mod:`dualspin.decay`): the nutation time
-constant from the envelope of omega_x, each flexible mode's damping ratio from
-its modal coordinate, each with the fit's standard error.
+Each mode is then measured on its own coordinate (omega_x for nutation, q_i for
+flexible mode i) at its own frequency, the imaginary part of the exact root of
+the model simulated (:func:`exact_reference`: the net continuous root, the
+z-domain root of a sampled loop, or the open-loop root), by complex
+demodulation with the other modes filtered out (:func:`dualspin.core.fit.fit_mode`):
+decay rate, fitted frequency and damping ratio with standard errors, and a
+warning when the measurement is doubtful. ``SimResult.to_dict()["reference"]``
+compares the fits with that root.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import expm
 
 from .config import Design
 from .core.charfn import Batch
-from .core.fit import DecayFit, fit_decay
+from .core import solve
+from .core.fit import NOISE, DecayFit, fit_mode
 from .core.solve import closed_loop_eigenvalues, closed_loop_matrices, controller_matrices
 from .errors import ConfigError
 from .params import one_point
@@ -72,7 +79,12 @@ class SimOptions:
 
 @dataclass
 class SimResult:
-    """Time histories (SI) and the decay measured from them."""
+    """Time histories (SI) and each mode's decay measured from them.
+
+    ``nutation_fit`` / ``flex_fits[i]`` are the :class:`~dualspin.core.fit.DecayFit` of each mode
+    (None when it could not be fitted: the reason is in ``fit_failures``); ``fits`` holds every
+    attempt by mode name; ``reference`` the exact roots of the model simulated.
+    """
 
     model: str
     t: np.ndarray
@@ -88,6 +100,9 @@ class SimResult:
     steps: int = 0
     has_nutation: bool = True
     warnings: list = field(default_factory=list)
+    fits: dict = field(default_factory=dict)            # every fit attempted, by mode name (ok or not)
+    fit_failures: dict = field(default_factory=dict)    # mode name -> why it could not be fitted
+    reference: "Reference | None" = None                # the exact roots of the model simulated
 
     @property
     def momentum_drift(self) -> float:
@@ -101,7 +116,10 @@ class SimResult:
         return self.nutation_fit.tau if self.nutation_fit else None
 
     def to_dict(self) -> dict:
+        """The ``simulate --json`` object (SI): the fits, each with its ``warning``, and ``reference``."""
         nf = self.nutation_fit
+        fits = [self.fits.get(f"flex_modes.{i}", f) for i, f in enumerate(self.flex_fits)]
+        nut = self.fits.get("nutation", nf)
         return {
             "model": self.model,
             "duration_s": float(self.t[-1]),
@@ -109,10 +127,11 @@ class SimResult:
             "steps": self.steps,
             "tau_fit_s": nf.tau if nf else None,
             "tau_fit_sigma_s": nf.tau_sigma if nf else None,
-            "nutation_fit": nf.to_dict() if nf else None,
+            "nutation_fit": nut.to_dict() if nut is not None else None,
             "flex_damping_fit": [f.damping_ratio if f else None for f in self.flex_fits],
             "flex_damping_fit_sigma": [f.damping_ratio_sigma if f else None for f in self.flex_fits],
-            "flex_fits": [f.to_dict() if f else None for f in self.flex_fits],
+            "flex_fits": [f.to_dict() if f is not None else None for f in fits],
+            "reference": self.reference.compare(self) if self.reference is not None else None,
             "momentum_drift": self.momentum_drift,
             "warnings": self.warnings,
         }
@@ -171,10 +190,11 @@ def _warn_sensor(design: Design, opt: SimOptions) -> list:
     return []
 
 
-def _fit_start(eig: np.ndarray, mode_freqs: list[float], t_end: float) -> float:
+def _fit_start(eig: np.ndarray, mode_roots: list[complex], t_end: float) -> float:
     """Skip the loop's own transients: 5 time constants of its slowest non-mode root (<= 30 % of the run)."""
     others = eig
-    for w in mode_freqs:
+    for s in mode_roots:
+        w = abs(s.imag)
         others = others[np.abs(np.abs(others.imag) - w) > 0.05 * w]
     others = others[others.real < 0]
     if not others.size:
@@ -182,8 +202,161 @@ def _fit_start(eig: np.ndarray, mode_freqs: list[float], t_end: float) -> float:
     return min(5.0 / float(np.min(-others.real)), 0.3 * t_end)
 
 
-def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
-    """Simulate ``design`` from an initial nutation (dual-spin) or modal displacement and fit the decay."""
+@dataclass(frozen=True)
+class Reference:
+    """The exact roots of the model a simulation runs: what its fits are compared with.
+
+    Attributes
+    ----------
+    model : str
+        Which root: the net continuous closed loop, the z-domain root of the sampled loop, or
+        the open-loop root.
+    roots : dict
+        Mode name (``"nutation"``, ``"flex_modes.0"``, ...) -> exact root (complex, rad/s, upper
+        half plane).
+    all_roots : ndarray
+        Every root of that model (s-plane; dampers' included): what else the simulated signals
+        may hold.
+    """
+
+    model: str
+    roots: dict
+    all_roots: np.ndarray
+
+    def others(self, name: str) -> list[complex]:
+        """Every root of the model (Im >= 0) but mode ``name``'s own, and the other modes' roots."""
+        r = self.all_roots[self.all_roots.imag >= 0]
+        own = self.roots[name]
+        if r.size:
+            r = np.delete(r, int(np.argmin(np.abs(r - own))))
+        out = [complex(x) for x in r]
+        for k, x in self.roots.items():
+            if k != name and not any(abs(x - y) <= 1e-6 * abs(x) for y in out):
+                out.append(complex(x))
+        return out
+
+    def compare(self, result: "SimResult") -> dict:
+        """The ``reference`` object of ``simulate --json``: the exact roots and the fits against them.
+
+        ``relative_difference`` = fitted tau / reference tau - 1 (None without a nutation fit or
+        for an undamped reference root, where ``rate_difference_per_s`` still compares);
+        ``flex_relative_difference`` = fitted / exact damping ratio - 1 per flexible mode.
+        """
+        nut = self.roots.get("nutation")
+        nf = result.nutation_fit
+        flex = [self.roots[k] for k in sorted((k for k in self.roots if k.startswith("flex_modes.")),
+                                             key=lambda k: int(k.split(".")[1]))]
+        zeta = [float(-s.real / abs(s)) for s in flex]
+
+        def rel(fit_value, exact):
+            return None if fit_value is None or exact == 0 or not math.isfinite(exact) else fit_value / exact - 1
+
+        out = {"model": self.model,
+               "tau_s": float(solve.tau_of_root(nut)) if nut is not None else None,
+               "frequency_rad_s": nut.imag if nut is not None else None,
+               "root": nut,
+               "flex_damping": zeta,
+               "flex_frequency_rad_s": [s.imag for s in flex],
+               "flex_roots": flex}
+        rate = -nut.real if nut is not None else None
+        out["relative_difference"] = (rel(nf.tau, out["tau_s"]) if nf is not None and rate
+                                      and abs(rate) > 1e-12 * abs(nut) else None)
+        out["rate_difference_per_s"] = nf.rate - rate if nf is not None and rate is not None else None
+        out["flex_relative_difference"] = [rel(f.damping_ratio if f is not None else None, z)
+                                           for f, z in zip(result.flex_fits, zeta)]
+        return out
+
+
+def _net_of_sampled(mode: dict) -> complex:
+    """The net z-domain root of one ``analysis.sampled["modes"]`` entry (s-plane), from its net tau
+    and damping ratio (the imaginary part of the loop-only root when the net root is undamped)."""
+    tau, zeta = mode["tau_net_exact_s"], mode["damping_ratio_net_exact"]
+    loop = complex(mode["root"]["re"], mode["root"]["im"])
+    if tau is None or not math.isfinite(tau) or zeta is None or zeta == 0:
+        return complex(0.0, loop.imag)
+    re = -1.0 / tau
+    mag = -re / zeta
+    return complex(re, math.sqrt(max(mag * mag - re * re, 0.0)))
+
+
+def exact_reference(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> Reference:
+    """The exact roots of the model ``simulate(design, opt)`` runs, to measure its fits against.
+
+    Parameters
+    ----------
+    design : Design
+        The vehicle and controller.
+    opt : SimOptions
+        ``controller = False`` (``--open-loop``) selects the open-loop roots; a controller with a
+        sample time the z-domain roots of the sampled loop; otherwise the net continuous roots.
+    analysis : Analysis, optional
+        ``analyze(design.vehicle, design.controller)`` if already at hand.
+
+    Returns
+    -------
+    Reference
+        ``model`` names the root; for the nonlinear model it is its small-amplitude limit.
+    """
+    from .analysis import analyze
+    from .core.plant import state_matrices
+    from .plant import plant_params
+
+    v, c = design.vehicle, design.controller
+    a = analysis if analysis is not None else analyze(v, c)
+    names = [m.name for m in a.modes]
+    lin = "" if opt.model == "linear" or not v.has_nutation else " (the small-amplitude limit of the nonlinear model)"
+    if not opt.controller:
+        roots = {m.name: complex(m.data["open_root_re"], m.data["open_root_im"]) for m in a.modes}
+        A, _, _ = state_matrices(plant_params(v, passive=True))
+        return Reference("exact open-loop root (loop open; passive, structural and damper damping in)" + lin,
+                         roots, np.linalg.eigvals(A).astype(complex))
+    if c.sampling is not None:
+        from .core import sampled as zcore
+        from .sampled import controller_arrays, discrete_controller
+
+        smp = c.sampling
+        by_name = {m["name"]: m for m in a.sampled["modes"]}
+        roots = {n: _net_of_sampled(by_name[n]) for n in names}
+        Phi = zcore.closed_loop_z(plant_params(v, passive=True), controller_arrays(discrete_controller(c, smp)),
+                                  smp.sample_time, smp.compute_delay)
+        lam = np.linalg.eigvals(Phi).astype(complex)
+        lam = lam[np.abs(lam) > 1e-300]
+        return Reference("exact z-domain root of the sampled loop, net (s = ln z / T)" + lin, roots,
+                         np.log(lam) / smp.sample_time)
+    roots = {m.name: complex(m.net.root) for m in a.modes}
+    return Reference("exact closed-loop root, net (loop, passive and structural damping"
+                     + (", damper" if v.damper is not None else "") + ")" + lin, roots,
+                     solve.closed_loop_eigenvalues(one_point(v, c), passive=True)[0])
+
+
+def fit_noise(opt: SimOptions) -> float:
+    """Numerical noise floor of a simulated signal relative to its peak, below which a mode counts
+    as not excited: the matrix exponential's round-off, or a hundredth of the integrator's
+    relative tolerance (its global error lies mostly in the components already there, not in
+    new ones; where it does show, the fit's consistency check ends the fitted stretch)."""
+    return NOISE if opt.model == "linear" else max(NOISE, 0.01 * opt.rtol)
+
+
+def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> SimResult:
+    """Simulate ``design`` from an initial nutation (dual-spin) and modal displacement, and fit each mode.
+
+    Parameters
+    ----------
+    design : Design
+        Vehicle and controller.
+    opt : SimOptions
+        Model, duration, initial condition, tolerances.
+    analysis : Analysis, optional
+        ``analyze(design.vehicle, design.controller)`` if already at hand (for the reference).
+
+    Returns
+    -------
+    SimResult
+        Time histories; ``nutation_fit`` measured on omega_x and ``flex_fits[i]`` on q_i, each at
+        the frequency of its exact root in ``reference`` (:func:`exact_reference`) by
+        :func:`dualspin.core.fit.fit_mode`, other modes rejected. A fit that could not be made
+        is None, its reason in ``fit_failures``; a doubtful one carries its ``warning``.
+    """
     opt.validate()
     v, c = design.vehicle, design.controller
     warn = _warn_sensor(design, opt)
@@ -200,12 +373,28 @@ def simulate(design: Design, opt: SimOptions = SimOptions()) -> SimResult:
     else:
         res = _nonlinear(design, b, t, opt)
     res.warnings = warn + res.warnings
-    mode_freqs = ([abs(v.s_o)] if v.has_nutation else []) + [m.omega / math.sqrt(1 - rho)
-                                                            for m, rho in zip(v.flex_modes, v.rhos)]
-    t0 = _fit_start(eig, mode_freqs, float(t[-1]))
-    if v.has_nutation:
-        res.nutation_fit = fit_decay(res.t, res.omega[:, 0], t0)
-    res.flex_fits = [fit_decay(res.t, res.modal[:, i], t0) for i in range(res.modal.shape[1])]
+    ref = exact_reference(design, opt, analysis)
+    res.reference = ref
+    t0 = _fit_start(ref.all_roots, list(ref.roots.values()), float(t[-1]))
+    noise = fit_noise(opt)
+    signals = ([("nutation", res.omega[:, 0])] if v.has_nutation else []) + \
+        [(f"flex_modes.{i}", res.modal[:, i]) for i in range(res.modal.shape[1])]
+    for name, x in signals:
+        root = ref.roots[name]
+        f = fit_mode(res.t, x, abs(root.imag), ref.others(name), t0, noise=noise, expected_rate=-root.real)
+        if name == "nutation" and opt.nutation_rate == 0 and f.ok:
+            f = replace(f, warning="the nutation was not excited by the initial condition (nutation rate 0): "
+                        "this is the nutation excited through the flexible modes' coupling"
+                        + (f"; {f.warning}" if f.warning else ""))
+        res.fits[name] = f
+        if not f.ok:
+            res.fit_failures[name] = f.warning
+            res.warnings.append(f"{name}: {f.warning}")
+        elif f.warning:
+            res.warnings.append(f"{name} fit: {f.warning}")
+    res.nutation_fit = res.fits["nutation"] if v.has_nutation and res.fits["nutation"].ok else None
+    res.flex_fits = [res.fits[f"flex_modes.{i}"] if res.fits[f"flex_modes.{i}"].ok else None
+                     for i in range(res.modal.shape[1])]
     return res
 
 
@@ -341,32 +530,52 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     return r
 
 
-def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None) -> SimResult:
+def _nonlinear_params(design: Design, b: Batch, controller_on: bool):
+    """The core's :class:`~dualspin.core.nonlinear.Params` of ``design`` (plain floats and arrays)."""
     from .core import nonlinear as nl
 
     v = design.vehicle
     Ac, Cc, Dc = controller_matrices(b)
-    Ac, Cc, Dc = Ac[0], Cc[0], float(Dc[0])
-    m, k = len(v.flex_modes), Cc.size
-    J = np.array(v.inertia_matrix(rigid=True))
-    sigma = v.passive.rate if v.passive else 0.0
-    P = nl.pack(J, v.Izz_rotor, np.sqrt([md.effective_inertia for md in v.flex_modes]),
-                [md.zeta for md in v.flex_modes], [md.omega for md in v.flex_modes],
-                Ac, Cc, Dc, 1.0 if (opt.controller if controller_on is None else controller_on) else 0.0,
-                sigma, v.damper)
-    nd = 2 if v.damper is not None else 0
-    y0 = np.zeros(8 + 2 * m + k + nd)
+    dmp = v.damper
+    extra = {} if dmp is None else {
+        "damper_mass": dmp.mass, "damper_position": dmp.position, "damper_axis": dmp.axis,
+        "damper_stiffness": dmp.stiffness, "damper_damping": dmp.damping}
+    return nl.pack(np.array(v.inertia_matrix(rigid=True)), v.Izz_rotor,
+                   np.sqrt([md.effective_inertia for md in v.flex_modes]), [md.zeta for md in v.flex_modes],
+                   [md.omega for md in v.flex_modes], Ac[0], Cc[0], float(Dc[0]), 1.0 if controller_on else 0.0,
+                   v.passive.rate if v.passive else 0.0, **extra)
+
+
+def _nonlinear_result(model: str, t, Y, P, steps: int, notes: list) -> SimResult:
+    """SimResult of a nonlinear run: the states ``Y`` sliced by the parameters' state layout."""
+    from .core import nonlinear as nl
+
+    L = P.layout
+    S = nl.series(Y, P)
+    damper = Y[:, L.damper_u] if L.has_damper else None
+    return SimResult(model, t, Y[:, L.span("omega")], S[:, 4], S[:, 3], Y[:, L.rotor_rate], Y[:, L.span("q")],
+                     S[:, :3], damper, None, steps=int(steps), has_nutation=True, warnings=notes)
+
+
+def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None) -> SimResult:
+    from .core import nonlinear as nl
+
+    v = design.vehicle
+    P = _nonlinear_params(design, b, opt.controller if controller_on is None else controller_on)
+    L = P.layout
+    y0 = np.zeros(L.size)
     wx, q0 = _initial(design, opt)
-    y0[4], y0[7] = wx, v.spin_rate
-    y0[8:8 + m] = q0
+    y0[L.omega] = wx
+    y0[L.rotor_rate] = v.spin_rate
+    y0[L.span("q")] = q0
     # inertial frame: Z along the initial angular momentum, X the projection of the payload x-axis
-    y0[0] = 1.0
+    y0[L.quaternion] = 1.0
     Hb = nl.momentum_body(y0, P)
     z = Hb / np.linalg.norm(Hb)
     x = np.array([1.0, 0.0, 0.0]) - z[0] * z
     x /= np.linalg.norm(x)
     R = np.vstack([x, np.cross(z, x), z])          # body -> inertial
-    y0[:4] = _quaternion(R)
+    y0[L.span("quaternion")] = _quaternion(R)
     Y, steps, ok = nl.integrate(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
     notes = []
     if not ok:
@@ -375,11 +584,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
                "or --rtol/--atol are too tight for this duration); results end there")
         warnings.warn(msg, RuntimeWarning, stacklevel=3)
         notes.append(msg)
-    S = nl.series(Y, P)
-    modal = Y[:, 8:8 + m]
-    damper = Y[:, 8 + 2 * m + k] if v.damper is not None else None
-    res = SimResult("nonlinear", t, Y[:, 4:7], S[:, 4], S[:, 3], Y[:, 7], modal, S[:, :3], damper, None,
-                    steps=int(steps), has_nutation=True, warnings=notes)
+    res = _nonlinear_result("nonlinear", t, Y, P, steps, notes)
     res.params, res.state0 = P, y0
     return res
 
@@ -398,6 +603,7 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
     t = np.arange(steps + 1) * T
     proto = _nonlinear(design, b, t[:2], opt, controller_on=False)      # initial state and parameters
     P, y = proto.params, proto.state0
+    L = P.layout
     Gd = discrete_controller(c, smp)
     Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, float)) for x in (Gd.A, Gd.B, Gd.C, Gd.D))
     xc = np.zeros(Ac.shape[0])
@@ -407,25 +613,23 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
     on = 1.0 if opt.controller else 0.0
     h0 = T / 4
     for k in range(steps):
-        psi = float(nl.azimuth(y))
+        psi = float(nl.azimuth(y, P))
         u = -on * float((Cc @ xc)[0] + Dc[0, 0] * psi)
         xc = Ac @ xc + Bc[:, 0] * psi
         for t0, t1, held in ((t[k], t[k] + td, u_prev), (t[k] + td, t[k + 1], u)):
             if t1 > t0:
-                seg, n_, ok = nl.integrate(y, np.array([t0, t1]), P[:-1] + (held,), opt.rtol, opt.atol, h0,
-                                           opt.max_steps)
+                seg, n_, ok = nl.integrate(y, np.array([t0, t1]), P._replace(torque_held=held), opt.rtol,
+                                           opt.atol, h0, opt.max_steps)
                 total += n_
                 if not ok:
                     raise ConfigError(f"the integrator stopped at t = {t0:.4g} s", "--rtol")
                 y = seg[-1]
         Y[k + 1] = y
         u_prev = u
-    S = nl.series(Y, P)
-    m, kc = len(v.flex_modes), P[6].size
-    res = SimResult("nonlinear (sampled-data controller)", t, Y[:, 4:7], S[:, 4], np.zeros(t.size), Y[:, 7],
-                    Y[:, 8:8 + m], S[:, :3], Y[:, 8 + 2 * m + kc] if v.damper is not None else None, None,
-                    steps=total, has_nutation=True, warnings=notes)
-    res.torque[:-1] = -v.Izz_rotor * np.diff(Y[:, 7]) / T          # mean motor torque over each sample
+    res = _nonlinear_result("nonlinear (sampled-data controller)", t, Y, P, total, notes)
+    rotor = Y[:, L.rotor_rate]
+    res.torque = np.zeros(t.size)
+    res.torque[:-1] = -v.Izz_rotor * np.diff(rotor) / T          # mean motor torque over each sample
     res.torque[-1] = res.torque[-2] if steps else 0.0
     return res
 

@@ -140,9 +140,13 @@ def check_corners(design: Design, axes: list[Axis]) -> None:
     try:
         make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
     except ConfigError as e:
-        msg = e.message.split(" at ")[0] if " points (first: " in e.message else e.message
-        bad = e.message.split("(first: ")[-1].rstrip(")") if "(first: " in e.message else ""
-        raise ConfigError(f"{msg} at a corner of the grid" + (f" ({bad})" if bad else ""), e.key) from None
+        msg = e.message
+        if " points (first: " in msg:                     # an ad hoc check: "what at k of N points (first: v SI)"
+            bad = msg.split("(first: ")[-1].rstrip(")")
+            msg = f"{msg.split(' at ')[0]} at a corner of the grid ({bad})"
+        elif msg.endswith(" points)") and " (at " in msg:  # a model check: "message (at k of N points)"
+            msg = msg.rsplit(" (at ", 1)[0] + " at a corner of the grid"
+        raise ConfigError(msg, e.key) from None
 
 
 def run(design: Design, axes: list[Axis], exact: bool = False, chunk: int = CHUNK,
@@ -202,7 +206,7 @@ class SweepResult:
         return [a.key for a in self.axes]
 
     def to_dict(self) -> dict:
-        """``{"keys": [...], "points": [...], "boundaries": [...]}`` of ``design.md``."""
+        """``{"keys": [...], "points": [...], "boundaries": [...]}`` of ``docs/reference.md``."""
         names = list(self.columns)
         cols = [np.asarray(self.columns[k]) for k in names]
         conv = [(lambda x: bool(x)) if c.dtype == bool else (lambda x: int(x)) if c.dtype.kind in "iu"

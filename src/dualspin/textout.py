@@ -20,6 +20,41 @@ def _f(x, fmt="{:.4g}", unit=""):
     return f"{s} {unit}".rstrip()
 
 
+def _tau_text(tau: float) -> str:
+    if tau is None or not math.isfinite(tau):
+        return "undamped"
+    return f"tau {tau:.4g} s" if tau > 0 else f"grows with tau {-tau:.4g} s"
+
+
+def verdict_summary(label: str, d: dict) -> tuple[str, list[str]]:
+    """A mode's headline and bullets, worded from its ``verdict`` and row (``analyze --json``);
+    the report and the terminal print these, neither decides anything."""
+    v = d["verdict"]
+    eff, lim = v["loop_effect"], v["limited_by"]
+    net = f"net {_tau_text(d['tau_net_exact_s'])}, damping ratio {100 * d['damping_ratio_net_exact']:.3g} %"
+    if v["stable"]:
+        if eff == "damps":
+            how = "damped by the loop" + ("" if lim == "loop" else f" and, more strongly, by its {lim}")
+        elif eff == "drives":
+            how = f"the loop DRIVES it; only its {lim} keeps it stable"
+        else:
+            how = f"not affected by the loop; damped by its {lim}"
+        head = f"{label}: STABLE, {how} ({net})."
+    else:
+        if eff == "drives":
+            how = "driven by the loop"
+        elif eff == "damps":
+            how = f"the loop damps it, but its {lim} is stronger"
+        else:
+            how = "undamped: the loop does not couple to it" if lim == "no damping" else f"driven by its {lim}"
+        head = f"{label}: UNSTABLE, {how} ({net})."
+    bullets = list(v["advice"])
+    bullets.append(f"loop alone: {_tau_text(d['tau_exact_s'])}; first order: {_tau_text(d['tau_closed_form_s'])} "
+                   f"(corrected), {_tau_text(d['tau_published_s'])} (as published); net closed form "
+                   f"{_tau_text(d['tau_net_closed_form_s'])}")
+    return head, bullets
+
+
 def analysis_text(a: Analysis) -> str:
     """A readable table of the nutation, flex-mode and loop results."""
     d = a.to_dict()
@@ -42,13 +77,21 @@ def analysis_text(a: Analysis) -> str:
                  ("tau_dcs published Eq. 15", _f(n["tau_published_s"], unit="s")),
                  ("tau_dcs corrected first order", _f(n["tau_closed_form_s"], unit="s")),
                  ("tau_dcs exact root", _f(n["tau_exact_s"], unit="s")),
-                 ("damping ratio exact", _f(n["damping_ratio_exact"], "{:.4%}")),
+                 ("damping ratio exact (loop only)", _f(n["damping_ratio_exact"], "{:.4%}")),
+                 ("tau_net exact / closed form", f"{_f(n['tau_net_exact_s'], unit='s')} / "
+                                                 f"{_f(n['tau_net_closed_form_s'], unit='s')}"),
+                 ("damping ratio net exact", _f(n["damping_ratio_net_exact"], "{:.4%}")),
                  ("root identification", f"{n['root_identification']} (separation {n['root_separation']:.3g})")]
+        es = n.get("energy_sink")
+        if es:
+            rows.append(("damper, energy-sink estimate", f"tau {_f(es['tau_s'], unit='s')} "
+                         f"({'stabilizing' if es['stabilizing'] else 'DESTABILIZING'}; coupling {es['coupling']:.3g}, "
+                         "valid for coupling << 1)"))
         if n["tau_passive_s"] is not None:
             rows += [("tau_passive", _f(n["tau_passive_s"], unit="s")),
-                     ("tau_net Eq. 21 / exact", f"{_f(n['tau_net_s'], unit='s')} / {_f(n['tau_net_exact_s'], unit='s')}"),
-                     ("Gyrostat condition Eq. 23", _f(n["gyrostat_condition_met"]))]
-        rows.append(("nutation stable", _f(n["stable"])))
+                     ("Gyrostat condition Eq. 23 (closed form)", _f(n["gyrostat_condition_met"]))]
+        rows += [("nutation stable (net, exact)", _f(n["stable"])),
+                 ("verdict", _verdict_row(n["verdict"]))]
     for i, f in enumerate(d["flex_modes"]):
         rows += [(None, f"FLEX MODE {i}: {f['frequency_hz']:.5g} Hz"),
                  ("rho = delta^2/Izz^P", _f(f["rho"])),
@@ -58,13 +101,11 @@ def analysis_text(a: Analysis) -> str:
                  ("damping ratio corrected", _f(f["damping_ratio_closed_form"], "{:.4%}")),
                  ("damping ratio exact root", _f(f["damping_ratio_exact"], "{:.4%}")),
                  ("tau exact", _f(f["tau_exact_s"], unit="s")),
-                 ("mode stable", _f(f["stable"]))]
+                 ("damping ratio net exact", _f(f["damping_ratio_net_exact"], "{:.4%}")),
+                 ("mode stable (net, exact)", _f(f["stable"])),
+                 ("verdict", _verdict_row(f["verdict"]))]
     lp = d["loop"]
-    rows += [(None, "LOOP (margins of the rigid-body loop H = G/(Izz^P s^2))"),
-             ("gain margin", f"{_f(lp['gain_margin_db'], '{:.2f}', 'dB')} (upper {_f(lp['upper_gain_margin_db'], '{:.2f}', 'dB')}, lower {_f(lp['lower_gain_margin_db'], '{:.2f}', 'dB')})"),
-             ("phase margin", _f(lp["phase_margin_deg"], "{:.2f}", "deg")),
-             ("crossover", _f(lp["crossover_rad_s"], unit="rad/s")),
-             ("closed loop stable (all roots)", _f(lp["closed_loop_stable"]))]
+    rows += [(None, "LOOP (margins of the rigid-body loop H = G/(Izz^P s^2))")] + loop_rows(lp)
     smp = d.get("sampled")
     if smp:
         rows.append((None, f"SAMPLED-DATA CONTROLLER: T = {smp['sample_time_s']:g} s, compute delay "
@@ -74,13 +115,45 @@ def analysis_text(a: Analysis) -> str:
             rows.append((f"{m['name']} tau exact (z-domain)", f"{_f(m['tau_exact_s'], unit='s')}  (continuous "
                          f"{_f(m['tau_continuous_exact_s'], unit='s')}, sampled closed form "
                          f"{_f(m['tau_closed_form_s'], unit='s')})"))
+            rows.append((f"{m['name']} tau net exact (z-domain)", f"{_f(m['tau_net_exact_s'], unit='s')}  (continuous "
+                         f"{_f(m['tau_continuous_net_exact_s'], unit='s')}); stable (net): {_f(m['stable'])}"))
         rows.append(("closed loop stable (z-domain)", _f(smp["closed_loop_stable"])))
+        if smp.get("loop"):
+            rows += [(f"digital loop: {k}", v) for k, v in loop_rows(smp["loop"])[:-1]]
         for wmsg in smp["warnings"]:
             rows.append(("warning", wmsg))
     w = max(len(k) for k, _ in rows if k)
     for k, val in rows:
         out.append(f"  {k.ljust(w)}  {val}" if k else f"\n{val}")
     return "\n".join(out)
+
+
+def margin_text(x, unit: str, fmt: str = "{:.2f}") -> str:
+    """A margin: '-' where it does not apply (an unstable rigid loop), 'none' where no change of that
+    kind destabilises the loop."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "none"
+    return f"{fmt.format(x)} {unit}"
+
+
+def loop_rows(lp: dict) -> list[tuple[str, str]]:
+    """The rows of a ``loop`` object (``analyze --json``, or ``sampled.loop``)."""
+    cross = ", ".join(f"{w:.4g} rad/s (PM {margin_text(p, 'deg', '{:.1f}')})"
+                      for w, p in zip(lp["crossovers_rad_s"], lp["phase_margins_deg"])) or "none"
+    pcross = ", ".join(f"{w:.4g} rad/s" for w in lp["phase_crossovers_rad_s"]) or "none"
+    return [("rigid loop stable (Nyquist)", _f(lp["rigid_loop_stable"])),
+            ("gain margin up / down", f"{margin_text(lp['gain_margin_up_db'], 'dB')} / "
+                                      f"{margin_text(lp['gain_margin_down_db'], 'dB')}"),
+            ("gain crossovers (phase margin)", cross),
+            ("phase crossovers", pcross),
+            ("closed loop stable (all roots)", _f(lp["closed_loop_stable"]))]
+
+
+def _verdict_row(v: dict) -> str:
+    return (f"{'stable' if v['stable'] else 'UNSTABLE'}; the loop {v['loop_effect'].upper() if v['loop_effect'] == 'drives' else v['loop_effect']}"
+            f" it; limited by {v['limited_by']}")
 
 
 def tune_table(d, r) -> str:

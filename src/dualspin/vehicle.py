@@ -2,7 +2,7 @@
 
 Frozen, validated dataclasses in SI units (kg m^2, rad/s, s, Hz for
 ``FlexMode.frequency``). Field names are the configuration keys of
-``design.md``; every validation error names the key, its value and the fix.
+``docs/reference.md``; every validation error names the key, its value and the fix.
 
 Symbols follow Slafer & Marbach (1975), nomenclature and Eqs. (5), (9), (12), (24).
 """
@@ -10,7 +10,10 @@ Symbols follow Slafer & Marbach (1975), nomenclature and Eqs. (5), (9), (12), (2
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from .errors import ModelError
 
@@ -18,12 +21,105 @@ SLUG_FT2 = 1.3558179483314004  # kg m^2 per slug ft^2, for messages
 
 
 def _fmt_inertia(x: float) -> str:
-    return f"{x / SLUG_FT2:.6g} slug*ft**2"
+    return f"{x:.6g} kg*m**2 ({x / SLUG_FT2:.6g} slug*ft**2)"
 
 
-def _positive(value: float, key: str, what: str) -> None:
-    if not (value > 0 and math.isfinite(value)):
-        raise ModelError(f"{what} must be positive and finite, got {value!r}", key)
+@dataclass(frozen=True)
+class Check:
+    """One physical-validity condition over N design points: ``ok`` (bool array) and the message at a
+    failing point (``message(i)``, i the flat index of the point)."""
+
+    key: str
+    ok: np.ndarray
+    message: Callable[[int], str]
+
+
+def _at(x, i):
+    x = np.asarray(x, float)
+    return float(x.reshape(-1)[i]) if x.size > 1 else float(x.reshape(-1)[0]) if x.size else math.nan
+
+
+def _positive_check(key: str, x, what: str) -> Check:
+    with np.errstate(invalid="ignore"):
+        ok = (np.asarray(x, float) > 0) & np.isfinite(x)
+    return Check(key, ok, lambda i: f"{what} must be positive and finite, got {_at(x, i)!r}")
+
+
+def mode_checks(prefix: str, frequency, effective_inertia, zeta) -> list[Check]:
+    """Validity of a flexible mode (SI arrays; keys ``prefix + name``)."""
+    d2, z = np.asarray(effective_inertia, float), np.asarray(zeta, float)
+    return [_positive_check(f"{prefix}frequency", frequency, "mode frequency"),
+            Check(f"{prefix}effective_inertia", (d2 >= 0) & np.isfinite(d2),
+                  lambda i: f"effective inertia delta_f^2 must be >= 0, got {_at(d2, i)!r}"),
+            Check(f"{prefix}zeta", (z >= 0) & (z < 1),
+                  lambda i: f"structural damping ratio must be in [0, 1), got {_at(z, i)!r}")]
+
+
+def passive_checks(key: str, time_constant) -> list[Check]:
+    """Validity of the passive time constant (non-zero, finite; negative for a dedamper)."""
+    t = np.asarray(time_constant, float)
+    return [Check(key, (t != 0) & np.isfinite(t), lambda i: f"must be non-zero and finite, got {_at(t, i)!r} s")]
+
+
+def vehicle_checks(Izz_payload, nutation: bool, Ixx=None, Iyy=None, Izz_rotor=None, Ixz_payload=0.0,
+                   spin_rate=None, delta2=()) -> list[Check]:
+    """The physical validity of a vehicle's mass properties, for one design or N (SI arrays): the one
+    definition used by :class:`DualSpinVehicle` and by the batches of :mod:`dualspin.params`.
+
+    ``delta2``: the flexible modes' effective inertias (each an array). The conditions: positive
+    inertias and spin rate, the triangle inequality of the vehicle's inertias (Ixx, Iyy and the spin-axis
+    total Izz^P + Izz^R), r = Ixz^2/(Izz^P Ixx) < 1 (the inertia matrix positive definite), and
+    r + sum delta_f^2/Izz^P < 1 (the payload mass matrix with the modes positive definite).
+    """
+    Izz = np.asarray(Izz_payload, float)
+    out = [_positive_check("vehicle.Izz_payload", Izz, "payload spin-axis inertia")]
+    r = 0.0
+    if nutation:
+        spin = np.asarray(spin_rate, float)
+        out += [_positive_check("vehicle.Ixx", Ixx, "transverse inertia"),
+                _positive_check("vehicle.Iyy", Iyy, "transverse inertia"),
+                _positive_check("vehicle.Izz_rotor", Izz_rotor, "rotor spin-axis inertia"),
+                Check("vehicle.spin_rate", spin != 0, lambda i: "spin rate is 0: a dual-spin vehicle needs a spinning "
+                      "rotor (omit the rotor keys for a single-axis body)"),
+                _positive_check("vehicle.spin_rate", spin, "rotor spin rate"),
+                Check("vehicle.Ixz_payload", np.isfinite(Ixz_payload), lambda i: "must be finite")]
+        with np.errstate(all="ignore"):
+            r = np.asarray(Ixz_payload, float) ** 2 / (Izz * np.asarray(Ixx, float))
+        Izt = Izz + np.asarray(Izz_rotor, float)              # the whole vehicle's spin-axis inertia
+        X, Y = np.asarray(Ixx, float), np.asarray(Iyy, float)
+        with np.errstate(invalid="ignore"):
+            tri = (X + Y >= Izt) & (X + Izt >= Y) & (Y + Izt >= X)
+        out.append(Check("vehicle.Ixx", tri, lambda i: (
+            f"Ixx = {_fmt_inertia(_at(X, i))}, Iyy = {_fmt_inertia(_at(Y, i))} and the spin-axis total "
+            f"Izz_payload + Izz_rotor = {_fmt_inertia(_at(Izt, i))} violate the triangle inequality (each principal "
+            "inertia of a rigid body is at most the sum of the other two): not a physical vehicle")))
+        out.append(Check("vehicle.Ixz_payload", r < 1, lambda i: (
+            f"Ixz_payload = {_fmt_inertia(_at(Ixz_payload, i))} makes r = Ixz^2/(Izz_payload Ixx) = "
+            f"{_at(r, i):.4g} >= 1: the inertia matrix is not positive definite")))
+    if len(delta2):
+        d2 = [np.asarray(x, float) for x in delta2]
+        with np.errstate(all="ignore"):
+            total = r + sum(d2) / Izz
+        big = int(np.argmax([np.max(x) for x in d2]))
+        out.append(Check(f"flex_modes.{big}.effective_inertia", total < 1, lambda i: (
+            f"r + sum(delta_f^2/Izz_payload) = {_at(total, i):.4g} >= 1: the payload mass matrix is not "
+            "positive definite (modal effective inertias exceed the payload inertia)")))
+    return out
+
+
+def damper_checks(prefix: str, mass, stiffness, damping) -> list[Check]:
+    """Validity of a damper's scalar parameters (SI arrays; keys ``prefix + name``)."""
+    c = np.asarray(damping, float)
+    return [_positive_check(f"{prefix}mass", mass, "damper mass"),
+            _positive_check(f"{prefix}stiffness", stiffness, "damper stiffness"),
+            Check(f"{prefix}damping", (c >= 0) & np.isfinite(c), lambda i: f"must be >= 0, got {_at(c, i)!r}")]
+
+
+def raise_first(checks: list[Check], error=ModelError) -> None:
+    """Raise ``error`` naming the key of the first failing check of a single design."""
+    for c in checks:
+        if not np.all(c.ok):
+            raise error(c.message(int(np.argmin(np.asarray(c.ok).reshape(-1)))), c.key)
 
 
 @dataclass(frozen=True)
@@ -42,14 +138,7 @@ class FlexMode:
     zeta: float = 0.0
 
     def __post_init__(self):
-        _positive(self.frequency, "frequency", "mode frequency")
-        if not (self.effective_inertia >= 0 and math.isfinite(self.effective_inertia)):
-            raise ModelError(
-                f"effective inertia delta_f^2 must be >= 0, got {self.effective_inertia!r}",
-                "effective_inertia",
-            )
-        if not (0 <= self.zeta < 1):
-            raise ModelError(f"structural damping ratio must be in [0, 1), got {self.zeta!r}", "zeta")
+        raise_first(mode_checks("", self.frequency, self.effective_inertia, self.zeta))
 
     @property
     def omega(self) -> float:
@@ -70,9 +159,7 @@ class PassiveDamping:
     time_constant: float
 
     def __post_init__(self):
-        t = self.time_constant
-        if t == 0 or not math.isfinite(t):
-            raise ModelError(f"must be non-zero and finite, got {t!r} s", "time_constant")
+        raise_first(passive_checks("time_constant", self.time_constant))
 
     @property
     def rate(self) -> float:
@@ -100,10 +187,7 @@ class Damper:
     damping: float
 
     def __post_init__(self):
-        _positive(self.mass, "mass", "damper mass")
-        _positive(self.stiffness, "stiffness", "damper stiffness")
-        if not (self.damping >= 0 and math.isfinite(self.damping)):
-            raise ModelError(f"must be >= 0, got {self.damping!r}", "damping")
+        raise_first(damper_checks("", self.mass, self.stiffness, self.damping))
         for name in ("position", "axis"):
             v = tuple(float(x) for x in getattr(self, name))
             if len(v) != 3 or not all(math.isfinite(x) for x in v):
@@ -147,7 +231,7 @@ class DualSpinVehicle:
 
     def __post_init__(self):
         object.__setattr__(self, "flex_modes", tuple(self.flex_modes))
-        _positive(self.Izz_payload, "vehicle.Izz_payload", "payload spin-axis inertia")
+        raise_first(vehicle_checks(self.Izz_payload, False))
         spin_keys = {"vehicle.Ixx": self.Ixx, "vehicle.Iyy": self.Iyy,
                      "vehicle.Izz_rotor": self.Izz_rotor, "vehicle.spin_rate": self.spin_rate}
         given = [k for k, v in spin_keys.items() if v is not None]
@@ -159,21 +243,8 @@ class DualSpinVehicle:
                 missing[0],
             )
         if self.has_nutation:
-            _positive(self.Ixx, "vehicle.Ixx", "transverse inertia")
-            _positive(self.Iyy, "vehicle.Iyy", "transverse inertia")
-            _positive(self.Izz_rotor, "vehicle.Izz_rotor", "rotor spin-axis inertia")
-            if self.spin_rate == 0:
-                raise ModelError(
-                    "spin rate is 0: a dual-spin vehicle needs a spinning rotor "
-                    "(omit the rotor keys for a single-axis body)", "vehicle.spin_rate")
-            _positive(self.spin_rate, "vehicle.spin_rate", "rotor spin rate")
-            if not math.isfinite(self.Ixz_payload):
-                raise ModelError("must be finite", "vehicle.Ixz_payload")
-            if self.r >= 1:
-                raise ModelError(
-                    f"Ixz_payload = {_fmt_inertia(self.Ixz_payload)} makes "
-                    f"r = Ixz^2/(Izz_payload Ixx) = {self.r:.4g} >= 1: the inertia matrix "
-                    "is not positive definite", "vehicle.Ixz_payload")
+            raise_first(vehicle_checks(self.Izz_payload, True, self.Ixx, self.Iyy, self.Izz_rotor,
+                                       self.Ixz_payload, self.spin_rate))
         elif self.Ixz_payload != 0:
             raise ModelError("a single-axis body has no product of inertia coupling; "
                              "give Ixx, Iyy, Izz_rotor and spin_rate too", "vehicle.Ixz_payload")
@@ -185,13 +256,8 @@ class DualSpinVehicle:
                 raise ModelError("a nutation damper needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, "
                                  "spin_rate)", "damper")
             self._check_damper()
-        rho = sum(self.rhos)
-        if self.r + rho >= 1:
-            i = max(range(len(self.rhos)), key=self.rhos.__getitem__) if self.rhos else 0
-            raise ModelError(
-                f"r + sum(delta_f^2/Izz_payload) = {self.r + rho:.4g} >= 1: the payload "
-                "mass matrix is not positive definite (modal effective inertias exceed the "
-                "payload inertia)", f"flex_modes.{i}.effective_inertia")
+        raise_first(vehicle_checks(self.Izz_payload, self.has_nutation, self.Ixx, self.Iyy, self.Izz_rotor,
+                                   self.Ixz_payload, self.spin_rate, [m.effective_inertia for m in self.flex_modes]))
 
     def _check_damper(self) -> None:
         J = self.inertia_matrix(rigid=True)

@@ -14,6 +14,21 @@ For a single nutation dipole this is Izz^P s^2 D_G [(1 - r) s^2 + omega_n^2]
 + N_G (s^2 + omega_n^2) = 0, i.e. Eq. (11) times Izz^P s^2 D_G. ``eps`` scales
 every coupling (r and each rho): the continuation parameter of
 :mod:`dualspin.core.solve`. Phi and its derivative come together by dual numbers.
+
+**With a payload damper** (and the passive dissipation on) theta_z / T_z has no
+dipole form; Phi comes from the plant's polynomial matrix P(s)
+(:func:`~dualspin.core.plant.polynomial_matrix`) instead:
+
+    Phi(s; eps) = [D_G(s) det P(s) + N_G(s) exp(-s T_d) cof_zz P(s)] / (Ixx Iyy)
+
+which is the determinant of P with its theta_z row replaced by D_G P_z + N_G e^{-sT} e_z
+(the determinant is linear in one row), computed with its derivative by Gaussian
+elimination in dual arithmetic (:func:`det_dual`), vectorised over the points. ``eps``
+scales every coupling of the despin axis by sqrt(eps) in both rows and columns (Ixz, each
+delta_i, each damper's g_z), so Phi stays linear in eps and without a damper equals the
+dipole form above to round-off. At eps = 0, Phi = (Izz s^2 D_G + N_G e^{-sT}) det B(s) prod w_i
+/ (Ixx Iyy) with B the nutation-and-dampers block: the nutation root starts at the
+nutation-with-dampers root of B (:func:`dualspin.core.solve.uncoupled_nutation`).
 """
 
 from __future__ import annotations
@@ -24,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controller import horner
-from .plant import PlantParams, _combine, dipoles
+from .plant import PlantParams, _combine, dipoles, polynomial_matrix
 
 
 @dataclass
@@ -70,6 +85,9 @@ class Dual:
     def __rsub__(self, o):
         return Dual(o - self.v, -self.d)
 
+    def __neg__(self):
+        return Dual(-self.v, -self.d)
+
     def __mul__(self, o):
         if isinstance(o, Dual):
             return Dual(self.v * o.v, self.d * o.v + self.v * o.d)
@@ -87,8 +105,18 @@ def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
     return _combine(ws, cs, model, operator.mul, operator.sub, one)
 
 
+def uses_matrix(b: Batch, model="coupled", passive=False) -> bool:
+    """Whether :func:`characteristic` takes the polynomial-matrix path: a payload damper in the
+    coupled model with the passive dissipation on (a locked damper, or the paper's Eq. 24 plant,
+    is a product of dipoles)."""
+    return model == "coupled" and passive and b.plant.has_damper
+
+
 def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False) -> Dual:
-    """Phi(s) and Phi'(s) for every point: Izz s^2 D_G S + N_G exp(-s T) W (module docstring)."""
+    """Phi(s) and Phi'(s) for every point: Izz s^2 D_G S + N_G exp(-s T) W (module docstring);
+    by the polynomial matrix of the plant where there is a damper (:func:`uses_matrix`)."""
+    if uses_matrix(b, model, passive):
+        return characteristic_matrix(b, s, eps, passive)
     S_ = Dual(np.asarray(s, complex), np.ones(np.shape(s), complex))
     W, S = _plant_terms(b, S_, eps, model, passive)
     N, D = horner(b.num, S_), horner(b.den, S_)
@@ -96,6 +124,74 @@ def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False) -> Dual
         e = np.exp(-S_.v * b.delay)
         N = N * Dual(e, -b.delay * e)
     return b.plant.Izz * S_ * S_ * D * S + N * W
+
+
+def _controller_duals(b: Batch, S_: Dual):
+    N, D = horner(b.num, S_), horner(b.den, S_)
+    if np.any(b.delay):
+        e = np.exp(-S_.v * b.delay)
+        N = N * Dual(e, -b.delay * e)
+    return N, D
+
+
+def characteristic_matrix(b: Batch, s, eps=1.0, passive=False) -> Dual:
+    """Phi(s) and Phi'(s) from the polynomial matrix of the plant (module docstring), any plant:
+    D_G det P + N_G e^{-sT} cof_zz P, divided by Ixx Iyy on a dual-spin vehicle so that it equals
+    the dipole form of :func:`characteristic` where both apply. ``passive`` False locks the dampers
+    and drops sigma (:meth:`~dualspin.core.plant.PlantParams.without_dissipation`)."""
+    p = b.plant if passive else b.plant.without_dissipation()
+    s = np.asarray(s, complex)
+    S_ = Dual(s, np.ones(s.shape, complex))
+    P, dP, iz = polynomial_matrix(p, s, eps)
+    N, D = _controller_duals(b, S_)
+    shape = P.shape[:-2]
+    Nv, Nd, Dv, Dd = (np.broadcast_to(x, shape) for x in (N.v, N.d, D.v, D.d))
+    rowv, rowd = P[..., iz, :].copy(), dP[..., iz, :].copy()
+    P[..., iz, :] = Dv[..., None] * rowv
+    dP[..., iz, :] = Dd[..., None] * rowv + Dv[..., None] * rowd
+    P[..., iz, iz] += Nv
+    dP[..., iz, iz] += Nd
+    det, ddet = det_dual(P, dP)
+    scale = p.Ixx * p.Iyy if p.nutation else 1.0
+    return Dual(det / scale, ddet / scale)
+
+
+def det_dual(A: np.ndarray, dA: np.ndarray):
+    """det A and its derivative tr(adj(A) dA) for stacked matrices (..., n, n), by Gaussian
+    elimination with partial pivoting carried out in dual arithmetic (value and derivative of
+    every entry). Exact at a singular A too (no inverse is formed: at a root of det A the last
+    pivot is zero and the derivative is the product of the others times its derivative), which
+    the continuation needs at eps = 0, where the despin axis is decoupled and det P = 0 at the
+    nutation root. O(n^3) numpy operations on the whole stack; n is small (3 + modes + dampers)."""
+    shape, n = A.shape[:-2], A.shape[-1]
+    U = np.array(A, complex).reshape(-1, n, n)
+    dU = np.array(dA, complex).reshape(-1, n, n)
+    M = U.shape[0]
+    rows = np.arange(M)
+    det = np.ones(M, complex)
+    ddet = np.zeros(M, complex)
+    for k in range(n):
+        piv = k + np.argmax(np.abs(U[:, k:, k]), axis=1)
+        swap = piv != k
+        if np.any(swap):
+            r, pk = rows[swap], piv[swap]
+            for X in (U, dU):
+                tmp = X[r, k].copy()
+                X[r, k] = X[r, pk]
+                X[r, pk] = tmp
+            det[swap], ddet[swap] = -det[swap], -ddet[swap]
+        pv, pd = U[:, k, k], dU[:, k, k]
+        det, ddet = det * pv, ddet * pv + det * pd
+        if k == n - 1:
+            break
+        zero = pv == 0
+        safe = np.where(zero, 1.0, pv)
+        fv = np.where(zero[:, None], 0.0, U[:, k + 1:, k] / safe[:, None])
+        fd = np.where(zero[:, None], 0.0, (dU[:, k + 1:, k] - fv * pd[:, None]) / safe[:, None])
+        rv, rd = U[:, None, k, k:], dU[:, None, k, k:]
+        dU[:, k + 1:, k:] -= fd[:, :, None] * rv + fv[:, :, None] * rd
+        U[:, k + 1:, k:] -= fv[:, :, None] * rv
+    return det.reshape(shape), ddet.reshape(shape)
 
 
 def composite_loop(b: Batch, s, exclude: int):

@@ -5,6 +5,9 @@ radians, rates in rad/s, times in s. The same formulas serve the nutation
 mode (r, omega_n, A, phi) and a flexible mode (rho, omega_f, K, alpha), Eq. (25).
 
 Sign convention: a positive time constant is a decaying (stable) mode.
+
+:func:`energy_sink` is the classical energy-sink estimate of a payload damper's
+nutation decay, combined with the loop's tau_dcs by Eq. (20).
 """
 
 from __future__ import annotations
@@ -163,3 +166,94 @@ def frozen_loop_root(coupling, omega, H):
     """
     H = np.asarray(H, complex)
     return 1j * np.asarray(omega, float) * np.sqrt((1.0 + H) / (1.0 + H - np.asarray(coupling, float)))
+
+
+# --- payload dampers: the energy-sink estimate ---------------------------------------------------
+
+def damper_admittance(omega_d2, rate, lam):
+    """w_d(j lam) = omega_d^2 - lam^2 + j (c/m) lam, the damper's characteristic polynomial
+    s^2 + (c/m) s + k/m on the non-rotating payload at s = j lam ((rad/s)^2)."""
+    lam = np.asarray(lam, float)
+    return np.asarray(omega_d2, float) - lam * lam + 1j * np.asarray(rate, float) * lam
+
+
+def energy_sink(Ixx, Iyy, Izz, Ixz, h, d, omega_d2, rate, H=0.0):
+    """Energy-sink estimate of the nutation decay that payload dampers add: rate and validity.
+
+    The classical energy-sink argument (Thomson & Reiter 1960, "Attitude drift of space vehicles";
+    Likins 1967, "Attitude stability criteria for dual-spin spacecraft"; Hughes 1986, *Spacecraft
+    Attitude Dynamics*, ch. 8): hold the nutation at its undamped motion, drive each damper with
+    it, and drain the damper's mean dissipated power from the nutation energy.
+
+    1. Free nutation at the open-loop root s_o = j lam, lam = omega_n / sqrt(1 - r) (Eqs. 5, 12),
+       phasor amplitude omega_x. Eq. (2) gives omega_y = h omega_x / (Iyy s_o) = -j beta omega_x
+       with beta = h / (Iyy lam); Eq. (3) with T_z = -G theta_z gives
+       omega_z = Ixz omega_x / (Izz (1 + H)), H = H(s_o) of Eq. (14) (H = 0: loop open, Eq. 8).
+    2. The damper (mass m at rest point b, axis n, spring k, dashpot c) obeys, linearised on the
+       despun (non-rotating) payload, m u'' + c u' + k u = -g . omega' with g = m (b x n). With
+       d = g / sqrt(m) and v = sqrt(m) u: v = -s (d . omega) / w_d(s), w_d = s^2 + (c/m) s + k/m.
+    3. Mean dissipated power c <u'^2> = (1/2)(c/m) lam^4 |gamma|^2 |omega_x|^2 / |w_d(j lam)|^2,
+       gamma = d_x + d_z Ixz / (Izz (1 + H)) - j beta d_y (kg^(1/2) m).
+    4. Nutation energy (kinetic, time-averaged, loop open): E = (1/2) Ixx (1 - r) |omega_x|^2
+       (using beta^2 Iyy = Ixx (1 - r) at s_o). The amplitude decays at P / (2 E)::
+
+           1 / tau_sink = sum_j (c_j/m_j) lam^4 |gamma_j|^2 / (2 Ixx (1 - r) |w_dj(j lam)|^2)
+
+    With the loop open (H = 0) this is exactly the first-order root shift of the coupled linear
+    model in the damper coupling. Combine it with the loop's tau_dcs and the passive damping by
+    Eq. (20): 1/tau_net = 1/tau_dcs + 1/tau_sink + 1/tau_passive.
+
+    Parameters
+    ----------
+    Ixx, Iyy, Izz, Ixz : array_like
+        Vehicle inertias including the dampers' mass at rest (kg m^2); Izz, Ixz of the payload.
+    h : array_like
+        Rotor momentum Izz^R omega_so (N m s).
+    d : array_like, shape (n_dampers, 3, ...)
+        sqrt(m_j) (b_j x n_j), kg^(1/2) m (:attr:`dualspin.core.plant.PlantParams.damper_coupling`).
+    omega_d2, rate : array_like, shape (n_dampers, ...)
+        k_j / m_j ((rad/s)^2) and c_j / m_j (1/s).
+    H : array_like, complex
+        Composite loop at the nutation root, H(s_o) (Eq. 14); 0 for the loop open.
+
+    Returns
+    -------
+    rate_sink : ndarray
+        1 / tau_sink in 1/s: never negative (a damper on the despun payload only dissipates).
+    coupling : ndarray
+        q = max_j lam^4 |gamma_j|^2 / (Ixx (1 - r) |w_dj(j lam)|^2), dimensionless, so that
+        1/tau_sink = sum_j (c_j/m_j) q_j / 2. The estimate holds for q << 1: the damper's
+        reaction hardly moves the nutation root (|delta s| / the distance to the damper's own
+        root ~ q), and the nutation decays slowly against the damper's own transient (rate
+        (c/m)/2). Near resonance with light damping q grows past 1: the nutation and damper
+        roots hybridise and the estimate overstates the decay (then only the exact root holds).
+
+    Notes
+    -----
+    The sign is always "stabilising": with the loop open no payload damper destabilises the
+    despun vehicle's nutation (the quadratic energy of the linear model is positive definite, the
+    gyroscopic terms do no work, the dashpot only dissipates). With the loop on, the estimate
+    leaves out the work the loop does through the damper's spin-axis coupling g_z: such a damper
+    changes the loop's phase at the nutation frequency (like a flexible mode of the despin axis),
+    an effect of the same order as the g_z part of gamma, which can even lower the net nutation
+    damping. The exact root of :mod:`dualspin.core.solve` includes it; for g_z = 0 the estimate
+    and the exact contribution agree to O(q, r).
+    """
+    Ixx, Iyy, Izz, Ixz, h = (np.asarray(x, float) for x in (Ixx, Iyy, Izz, Ixz, h))
+    d = np.asarray(d, float)
+    r = Ixz**2 / (Izz * Ixx)
+    lam = h / np.sqrt(Ixx * Iyy * (1.0 - r))
+    beta = h / (Iyy * lam)
+    H = np.asarray(H, complex)
+    gamma = d[:, 0] + d[:, 2] * Ixz / (Izz * (1.0 + H)) - 1j * beta * d[:, 1]
+    wd = damper_admittance(omega_d2, rate, lam)
+    with np.errstate(divide="ignore", invalid="ignore"):      # undamped and exactly tuned: q = inf
+        q = lam**4 * np.abs(gamma) ** 2 / (Ixx * (1.0 - r) * np.abs(wd) ** 2)
+        rate_sink = np.sum(np.where(np.asarray(rate) == 0, 0.0, 0.5 * np.asarray(rate, float) * q), axis=0)
+    return rate_sink, np.max(q, axis=0)
+
+
+def energy_sink_tau(rate_sink):
+    """tau_sink = 1 / rate of :func:`energy_sink` (s; inf without dissipation)."""
+    with np.errstate(divide="ignore"):
+        return 1.0 / np.asarray(rate_sink, float)

@@ -19,6 +19,27 @@ The two coincide with a single dipole; with nutation *and* modes they
 differ by cross terms of order r rho. :func:`state_matrices` builds the model
 independently from the mass matrix; the tests check one against the other.
 Pure numpy: every parameter is an array of one shape (a design or N designs).
+
+**Dampers.** A spring-mass-dashpot damper on the despun payload (mass m at
+rest point b, sliding along the unit axis n, spring k, dashpot c) adds one
+degree of freedom u. Linearised about the nominal motion (payload despun,
+rotor at omega_so, everything else zero; the payload frame is then
+non-rotating, so the linear model is time-invariant) the nonlinear model of
+:mod:`dualspin.core.nonlinear` gives, with g = m (b x n) (kg m)::
+
+    J w' + e_z sum_i d_i q''_i + g u'' = -h e_z x w + T_z e_z     (Eqs. 1-3 plus the damper)
+    g . w' + m u'' + c u' + k u = 0                                (the damper mass along n)
+
+J is the total inertia at rest, the ``[vehicle]`` matrix (it includes the
+damper mass at rest: the nonlinear model's rigid remainder J - m(|b|^2 I - b b^T)
+plus the point mass at u = 0), so the point mass's own products of inertia
+at rest cancel and only Ixz remains. The transverse components g_x, g_y
+couple the damper to nutation, g_z to the despin axis (and so to the loop
+and to the flexible modes). There are no centrifugal terms: the payload
+does not rotate in the nominal motion. A damper is not a dipole of
+theta_z / T_z (it couples to three axes); :func:`polynomial_matrix` gives the
+plant as a polynomial matrix for any number of dampers, of which
+:mod:`dualspin.core.charfn` takes the determinant.
 """
 
 from __future__ import annotations
@@ -34,7 +55,9 @@ MODELS = ("coupled", "eq24")
 class PlantParams(NamedTuple):
     """The plant's parameters as SI arrays of one shape (a scalar design or a batch of N).
 
-    ``delta2``, ``zeta`` and ``omega_f`` have a leading axis over the flexible modes.
+    ``delta2``, ``zeta`` and ``omega_f`` have a leading axis over the flexible modes; the
+    ``damper_*`` arrays a leading axis over the payload dampers (None: no damper; position and
+    axis then a second axis of 3). The inertias include the dampers' mass at rest.
     """
 
     nutation: bool
@@ -47,6 +70,46 @@ class PlantParams(NamedTuple):
     delta2: np.ndarray       # (m, ...) modal effective inertias
     zeta: np.ndarray         # (m, ...)
     omega_f: np.ndarray      # (m, ...) rad/s
+    # payload dampers (None: none); leading axis over the dampers, a second axis of 3 for vectors
+    damper_mass: np.ndarray | None = None        # (d, ...) kg
+    damper_position: np.ndarray | None = None    # (d, 3, ...) m, rest point from the centre of mass
+    damper_axis: np.ndarray | None = None        # (d, 3, ...) unit vector, payload frame
+    damper_stiffness: np.ndarray | None = None   # (d, ...) N/m
+    damper_damping: np.ndarray | None = None     # (d, ...) N s/m
+
+    @property
+    def n_dampers(self) -> int:
+        """Number of payload dampers (0 when ``damper_mass`` is None)."""
+        return 0 if self.damper_mass is None else int(np.shape(self.damper_mass)[0])
+
+    @property
+    def has_damper(self) -> bool:
+        return self.n_dampers > 0
+
+    @property
+    def damper_coupling(self) -> np.ndarray:
+        """(d, 3, ...) d_j = sqrt(m_j) (b_j x n_j), kg^(1/2) m: the damper's coupling vector in the
+        mass-normalised coordinate sqrt(m) u (its outer product with itself is m (b x n)(b x n)^T)."""
+        b, n = np.asarray(self.damper_position, float), np.asarray(self.damper_axis, float)
+        cross = np.stack([b[:, 1] * n[:, 2] - b[:, 2] * n[:, 1], b[:, 2] * n[:, 0] - b[:, 0] * n[:, 2],
+                          b[:, 0] * n[:, 1] - b[:, 1] * n[:, 0]], axis=1)
+        return np.sqrt(np.asarray(self.damper_mass, float))[:, None] * cross
+
+    @property
+    def damper_omega2(self) -> np.ndarray:
+        """(d, ...) k/m, the square of the damper's frequency on the non-rotating payload (rad/s)^2."""
+        return np.asarray(self.damper_stiffness, float) / np.asarray(self.damper_mass, float)
+
+    @property
+    def damper_rate(self) -> np.ndarray:
+        """(d, ...) c/m in 1/s (twice the damper's zeta omega_d)."""
+        return np.asarray(self.damper_damping, float) / np.asarray(self.damper_mass, float)
+
+    def without_dissipation(self) -> "PlantParams":
+        """The plant with the passive dissipation off: sigma = 0 and every damper locked at its rest
+        point (u = 0; its mass stays in the inertias). The loop-only model of the results table."""
+        return self._replace(sigma=np.zeros_like(self.sigma), damper_mass=None, damper_position=None,
+                             damper_axis=None, damper_stiffness=None, damper_damping=None)
 
     @property
     def omega_n(self):
@@ -116,44 +179,61 @@ def _combine(ws, cs, model, mul, sub, one):
     return W, S
 
 
-def state_matrices(p: PlantParams) -> tuple[np.ndarray, np.ndarray, int]:
+def state_matrices(p: PlantParams, eps=1.0) -> tuple[np.ndarray, np.ndarray, int]:
     """Stacked (A, B) of the plant for every design of ``p`` (shape (..., n, n) and (..., n)),
     in the state order of :func:`state_names`, and the index of theta_z.
 
     Built from the mass matrix, independently of the dipoles::
 
-        Ixx w'x - Ixz w'z              = -h wy - Ixx sigma wx      (1)
-        Iyy w'y                        =  h wx - Iyy sigma wy      (2)
-        -Ixz w'x + Izz w'z + sum d_i q''_i = T_z                   (3)
-        d_i w'z + q''_i + 2 z_i w_i q'_i + w_i^2 q_i = 0            (hybrid coordinates)
+        Ixx w'x - Ixz w'z + sum g_jx u''_j   = -h wy - Ixx sigma wx      (1)
+        Iyy w'y + sum g_jy u''_j             =  h wx - Iyy sigma wy      (2)
+        -Ixz w'x + Izz w'z + sum d_i q''_i + sum g_jz u''_j = T_z        (3)
+        d_i w'z + q''_i + 2 z_i w_i q'_i + w_i^2 q_i = 0                (hybrid coordinates)
+        g_j . w' + m_j u''_j + c_j u'_j + k_j u_j = 0                   (payload dampers)
 
-    with h = Izz^R omega_so, d_i = delta_i and sigma = 1/tau_passive.
+    with h = Izz^R omega_so, d_i = delta_i, sigma = 1/tau_passive and g_j = m_j (b_j x n_j)
+    (module docstring). ``eps`` (>= 0) scales every coupling of the despin axis (Ixz, d_i, g_jz)
+    by sqrt(eps), as the continuation of :mod:`dualspin.core.solve` does: at eps = 0 the despin
+    axis is decoupled from nutation, the modes and the dampers.
     """
-    nm = len(p.delta2)
-    shape = np.broadcast_shapes(*(np.shape(x) for x in (p.Izz, p.Ixx, p.Ixz, p.h, p.sigma)),
-                                np.shape(p.delta2)[1:], np.shape(p.omega_f)[1:])
+    nm, nd = len(p.delta2), p.n_dampers
+    e = np.sqrt(np.asarray(eps, float))
+    arrays = [p.Izz, p.Ixx, p.Ixz, p.h, p.sigma, e]
+    if nd:
+        g = p.damper_coupling * np.sqrt(np.asarray(p.damper_mass, float))[:, None]     # m (b x n)
+        arrays += [x[k] for k in range(nd) for x in (g[:, 0], p.damper_mass, p.damper_stiffness, p.damper_damping)]
+    shape = np.broadcast_shapes(*(np.shape(x) for x in arrays), np.shape(p.delta2)[1:], np.shape(p.omega_f)[1:])
     iz = 2 if p.nutation else 0
-    nv = iz + 1 + nm                               # velocities [wx, wy]?, wz, eta_1..eta_m
+    nv = iz + 1 + nm + nd                          # velocities [wx, wy]?, wz, eta_1..eta_m, u'_1..u'_d
     M = np.zeros(shape + (nv, nv))
     Fv = np.zeros(shape + (nv, nv))                # generalised force from velocities
-    Fp = np.zeros(shape + (nv, 1 + nm))            # ... from positions theta, q_1..q_m
+    Fp = np.zeros(shape + (nv, 1 + nm + nd))       # ... from positions theta, q_1..q_m, u_1..u_d
     if p.nutation:
         M[..., 0, 0], M[..., 1, 1] = p.Ixx, p.Iyy
-        M[..., 0, iz] = M[..., iz, 0] = -p.Ixz
+        M[..., 0, iz] = M[..., iz, 0] = -e * p.Ixz
         Fv[..., 0, 1], Fv[..., 1, 0] = -p.h, p.h
         Fv[..., 0, 0], Fv[..., 1, 1] = -p.Ixx * p.sigma, -p.Iyy * p.sigma
     M[..., iz, iz] = p.Izz
     for i in range(nm):
         j = iz + 1 + i
-        M[..., iz, j] = M[..., j, iz] = np.sqrt(p.delta2[i])
+        M[..., iz, j] = M[..., j, iz] = e * np.sqrt(p.delta2[i])
         M[..., j, j] = 1.0
         Fv[..., j, j] = -2 * p.zeta[i] * p.omega_f[i]
         Fp[..., j, 1 + i] = -p.omega_f[i] ** 2
+    for k in range(nd):
+        j = iz + 1 + nm + k
+        if p.nutation:
+            M[..., 0, j] = M[..., j, 0] = g[k, 0]
+            M[..., 1, j] = M[..., j, 1] = g[k, 1]
+        M[..., iz, j] = M[..., j, iz] = e * g[k, 2]
+        M[..., j, j] = p.damper_mass[k]
+        Fv[..., j, j] = -np.asarray(p.damper_damping[k], float)
+        Fp[..., j, 1 + nm + k] = -np.asarray(p.damper_stiffness[k], float)
     Minv = np.linalg.inv(M)
-    # state order: [wx, wy]?, theta, wz, (q_i, q_i_dot)...
-    pos = [iz] + [iz + 2 + 2 * i for i in range(nm)]
-    vel = ([0, 1] if p.nutation else []) + [iz + 1] + [iz + 3 + 2 * i for i in range(nm)]
-    n = iz + 2 + 2 * nm
+    # state order: [wx, wy]?, theta, wz, (q_i, q_i_dot)..., (u_j, u_j_dot)...
+    pos = [iz] + [iz + 2 + 2 * i for i in range(nm + nd)]
+    vel = ([0, 1] if p.nutation else []) + [iz + 1] + [iz + 3 + 2 * i for i in range(nm + nd)]
+    n = iz + 2 + 2 * (nm + nd)
     A = np.zeros(shape + (n, n))
     B = np.zeros(shape + (n,))
     A[..., np.ix_(vel, vel)[0], np.ix_(vel, vel)[1]] = Minv @ Fv
@@ -163,10 +243,76 @@ def state_matrices(p: PlantParams) -> tuple[np.ndarray, np.ndarray, int]:
     return A, B, iz
 
 
-def state_names(nutation: bool, n_modes: int) -> list[str]:
-    """State order of :func:`state_matrices`."""
+def polynomial_matrix(p: PlantParams, s, eps=1.0):
+    """The plant as a polynomial matrix P(s) and its derivative P'(s), stacked (..., n, n) complex.
+
+    Unknowns [wx, wy]?, theta_z, q_1..q_m, sqrt(m_j) u_j (rates of the transverse axes,
+    positions otherwise); row theta_z is Eq. (3) with T_z on the right, so that
+    theta_z / T_z = cof_zz(P) / det P. Rows::
+
+        Ixx (s + sigma) wx + h wy - e Ixz s^2 theta + sum_j d_jx s^2 v_j       = 0
+        -h wx + Iyy (s + sigma) wy + sum_j d_jy s^2 v_j                        = 0
+        -e Ixz s wx + Izz s^2 theta + sum_i e delta_i s^2 q_i + sum_j e d_jz s^2 v_j = T_z
+        e delta_i s^2 theta + (s^2 + 2 zeta_i w_i s + w_i^2) q_i               = 0
+        d_jx s wx + d_jy s wy + e d_jz s^2 theta + (s^2 + (c_j/m_j) s + k_j/m_j) v_j = 0
+
+    with e = sqrt(eps), d_j = sqrt(m_j) (b_j x n_j) and v_j = sqrt(m_j) u_j (for eps < 0 the
+    theta_z row takes -sqrt(|eps|), its column sqrt(|eps|): every term of det P that holds a
+    coupling of the despin axis holds one from its row and one from its column, so det P and
+    cof_zz P are linear in eps, and this is their linear continuation). Without dampers,
+    det P = Ixx Iyy Izz s^2 S(s) and cof_zz P = Ixx Iyy W(s) of the coupled dipole model
+    (module docstring), for a single-axis body without the factor Ixx Iyy. Returns
+    (P, P', iz) with iz the row of theta_z.
+    """
+    s = np.asarray(s, complex)
+    eps = np.asarray(eps, float)
+    e = np.sqrt(np.abs(eps))                 # the despin axis's column
+    er = np.where(eps < 0, -e, e)            # ... and its row
+    nm, nd = len(p.delta2), p.n_dampers
+    iz = 2 if p.nutation else 0
+    n = iz + 1 + nm + nd
+    arrays = [s, p.Izz, p.Ixx, p.Iyy, e, p.h, p.sigma, p.Ixz]
+    arrays += [x[i] for i in range(nm) for x in (p.delta2, p.zeta, p.omega_f)]
+    if nd:
+        d = p.damper_coupling
+        arrays += [x[k] for k in range(nd) for x in (d[:, 0], p.damper_rate, p.damper_omega2)]
+    shape = np.broadcast_shapes(*(np.shape(x) for x in arrays))
+    P = np.zeros(shape + (n, n), complex)
+    D = np.zeros(shape + (n, n), complex)
+    s2, ds2 = s * s, 2 * s
+    if p.nutation:
+        P[..., 0, 0], D[..., 0, 0] = p.Ixx * (s + p.sigma), p.Ixx
+        P[..., 1, 1], D[..., 1, 1] = p.Iyy * (s + p.sigma), p.Iyy
+        P[..., 0, 1], P[..., 1, 0] = p.h, -p.h
+        P[..., 0, iz], D[..., 0, iz] = -e * p.Ixz * s2, -e * p.Ixz * ds2
+        P[..., iz, 0], D[..., iz, 0] = -er * p.Ixz * s, -er * p.Ixz
+    P[..., iz, iz], D[..., iz, iz] = p.Izz * s2, p.Izz * ds2
+    for i in range(nm):
+        j = iz + 1 + i
+        dl = np.sqrt(p.delta2[i])
+        P[..., iz, j], P[..., j, iz] = er * dl * s2, e * dl * s2
+        D[..., iz, j], D[..., j, iz] = er * dl * ds2, e * dl * ds2
+        w, z = p.omega_f[i], p.zeta[i]
+        P[..., j, j], D[..., j, j] = s2 + 2 * z * w * s + w * w, ds2 + 2 * z * w
+    for k in range(nd):
+        j = iz + 1 + nm + k
+        if p.nutation:
+            for a in (0, 1):
+                P[..., a, j], D[..., a, j] = d[k, a] * s2, d[k, a] * ds2
+                P[..., j, a], D[..., j, a] = d[k, a] * s, d[k, a]
+        P[..., iz, j], P[..., j, iz] = er * d[k, 2] * s2, e * d[k, 2] * s2
+        D[..., iz, j], D[..., j, iz] = er * d[k, 2] * ds2, e * d[k, 2] * ds2
+        c, w2 = p.damper_rate[k], p.damper_omega2[k]
+        P[..., j, j], D[..., j, j] = s2 + c * s + w2, ds2 + c
+    return P, D, iz
+
+
+def state_names(nutation: bool, n_modes: int, n_dampers: int = 0) -> list[str]:
+    """State order of :func:`state_matrices` (damper displacements ``u{j}`` in m)."""
     names = ["omega_x", "omega_y"] if nutation else []
     names += ["theta_z", "omega_z"]
     for i in range(n_modes):
         names += [f"q{i}", f"q{i}_dot"]
+    for j in range(n_dampers):
+        names += [f"u{j}", f"u{j}_dot"]
     return names

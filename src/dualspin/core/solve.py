@@ -22,6 +22,16 @@ For a :class:`~dualspin.core.charfn.Batch` of N designs:
 * :func:`open_loop_roots`: each mode's root with the loop open (the plant
   alone, passive damping included), the reference of the loop's effect.
 
+**Payload dampers** are degrees of freedom of the plant (:mod:`dualspin.core.plant`).
+They belong to the passive dissipation: with ``passive`` the damper moves (Phi from the
+plant's polynomial matrix, :func:`~dualspin.core.charfn.characteristic_matrix`), without
+it the damper is locked at rest and the loop-only roots are those of the damper-free
+plant. The continuation parameter eps scales the couplings of the despin axis (Ixz, each
+delta_i, each damper's g_z), so at eps = 0 the nutation root is the root of the nutation-
+with-dampers block nearest j omega_n (:func:`uncoupled_nutation`), whatever the loop
+does; the seed adds the closed forms' shifts to it. The paper's Eq. (24) plant has no
+damper.
+
 Method codes per point and mode: 0 Newton from the closed form,
 1 continuation confirmed by eigenvalues, 2 nearest eigenvalue to the seed.
 """
@@ -33,7 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import closedform as ix
-from .charfn import Batch, characteristic, composite_loop
+from .charfn import Batch, characteristic, composite_loop, uses_matrix
 from .controller import PADE_ORDER, canonical_matrices
 from .plant import state_matrices
 
@@ -60,6 +70,10 @@ class ModeArrays:
     tau_corrected: np.ndarray
     tau_extra: np.ndarray        # structural (flex) or passive (nutation) time constant, inf if none
     zeta: np.ndarray             # structural damping ratio (0 for nutation)
+    uncoupled_net: np.ndarray | None = None   # root at zero coupling with the passive dissipation
+                                              # (sigma and dampers) of the coupled model
+    tau_sink: np.ndarray | None = None        # energy-sink estimate of the dampers (inf: none)
+    sink_coupling: np.ndarray | None = None   # its validity parameter q (nan: no damper)
 
     @property
     def is_nutation(self) -> bool:
@@ -91,9 +105,42 @@ def closed_forms(b: Batch) -> list[ModeArrays]:
         seed = so + np.nan_to_num(ds)
         if name != "nutation":  # structural damping shifts the open-loop root by -zeta w/(1 - rho)
             seed = seed - zeta * w / (1 - cpl)
+        unc_net, tau_sink, q = unc, np.full(b.n, np.inf), np.full(b.n, np.nan)
+        if name == "nutation":
+            unc_net = unc - np.broadcast_to(p.sigma, (b.n,))
+            if p.has_damper:
+                unc_net = uncoupled_nutation(b)
+                rate, q = ix.energy_sink(p.Ixx, p.Iyy, p.Izz, p.Ixz, p.h, p.damper_coupling, p.damper_omega2,
+                                         p.damper_rate, H)
+                tau_sink = np.broadcast_to(ix.energy_sink_tau(rate), (b.n,))
+                q = np.broadcast_to(q, (b.n,))
         modes.append(ModeArrays(name, cpl, w, H, so, unc, seed, M, ix.tau_published_from_m(cpl, w, M),
-                                ix.tau_corrected_from_m(cpl, w, M), np.broadcast_to(extra, (b.n,)), zeta))
+                                ix.tau_corrected_from_m(cpl, w, M), np.broadcast_to(extra, (b.n,)), zeta,
+                                unc_net, tau_sink, q))
     return modes
+
+
+def uncoupled_nutation(b: Batch) -> np.ndarray:
+    """The nutation root at zero coupling (eps = 0) with the passive dissipation on, for every point:
+    the eigenvalue of the plant with its despin axis decoupled (:func:`~dualspin.core.plant.state_matrices`
+    at eps = 0: nutation, sigma and the dampers) nearest j omega_n - sigma, upper half plane. Without
+    a damper it is j omega_n - sigma exactly."""
+    p = b.plant
+    A, _, _ = state_matrices(p, eps=0.0)
+    lam = np.linalg.eigvals(np.broadcast_to(A, (b.n,) + A.shape[-2:])).astype(complex)
+    lam = lam.real + 1j * np.abs(lam.imag)
+    target = np.broadcast_to(1j * p.omega_n - p.sigma, (b.n,))
+    k = np.argmin(np.abs(lam - target[:, None]), axis=1)
+    return lam[np.arange(b.n), k]
+
+
+def _start(b: Batch, m: ModeArrays, model: str, passive: bool) -> np.ndarray:
+    """Each point's root of mode ``m`` at eps = 0 in the model solved (continuation start)."""
+    if not (passive and m.is_nutation):
+        return m.uncoupled
+    if uses_matrix(b, model, passive):
+        return m.uncoupled_net
+    return m.uncoupled - np.broadcast_to(b.plant.sigma, (b.n,))
 
 
 # --- Newton and continuation -------------------------------------------------------------------
@@ -192,7 +239,7 @@ def controller_matrices(b: Batch, pade_order: int = PADE_ORDER):
 def closed_loop_matrices(b: Batch, passive=False, pade_order=PADE_ORDER) -> np.ndarray:
     """Stacked closed-loop A matrices (N, n, n): plant (:func:`~dualspin.core.plant.state_matrices`) with
     the controller of :func:`controller_matrices`, T_z = -(Cc x_c + Dc theta_z)."""
-    p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
+    p = b.plant if passive else b.plant.without_dissipation()
     Ap, Bp, iz = state_matrices(p)
     Ap, Bp = np.broadcast_to(Ap, (b.n,) + Ap.shape[-2:]), np.broadcast_to(Bp, (b.n,) + Bp.shape[-1:])
     Ac, Cc, Dc = controller_matrices(b, pade_order)
@@ -283,31 +330,49 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
     root's separation from the others and its mismatch to the nearest are reported.
     """
     modes = modes if modes is not None else closed_forms(b)
-    seeds = [m.seed + (np.where(np.isfinite(m.tau_extra), -1.0 / m.tau_extra, 0.0)
-                       if (passive and m.is_nutation) else 0.0) for m in modes]
+    starts = [_start(b, m, model, passive) for m in modes]
+    # the closed-form seed moved by the passive dissipation's shift of the uncoupled root
+    seeds = [m.seed + (st - m.uncoupled) for m, st in zip(modes, starts)]
+    refs = [st if (m.is_nutation and uses_matrix(b, model, passive)) else m.uncoupled
+            for m, st in zip(modes, starts)]
     out, flags = [], []
-    for m, seed in zip(modes, seeds):
+    for m, seed, ref in zip(modes, seeds, refs):
         s, conv = newton(b, seed, model, passive)
         with np.errstate(invalid="ignore"):
-            jumped = np.abs(s - seed) > 0.5 * np.abs(seed - m.uncoupled) + 1e-9 * np.abs(seed)
+            jumped = np.abs(s - seed) > 0.5 * np.abs(seed - ref) + 1e-9 * np.abs(seed)
         out.append(s)
         # a mode root that lost most of its frequency has likely landed on another root (say the
         # loop's real integrator root): let continuation decide
-        lost = s.imag < 0.25 * np.abs(m.uncoupled.imag)
+        lost = s.imag < 0.25 * np.abs(ref.imag)
         flags.append(~conv | jumped | lost | force_fallback)
     for i in range(len(out)):                     # two modes on nearly one root: both are suspect
         for j in range(i):
             same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
             flags[i] |= same
             flags[j] |= same
-    roots = []
-    for m, seed, s, bad in zip(modes, seeds, out, flags):
+    final, methods = [], []
+    for m, seed, st, s, bad in zip(modes, seeds, starts, out, flags):
         method = np.zeros(b.n, np.int8)
         idx = np.nonzero(bad)[0]
         if idx.size:
             s = s.copy()
-            s[idx], method[idx] = _fallback(b.take(idx), m.uncoupled[idx], seed[idx], model, passive,
-                                            m.is_nutation)
+            s[idx], method[idx] = _fallback(b.take(idx), st[idx], seed[idx], model, passive)
+        final.append(s)
+        methods.append(method)
+    # a Newton root that another mode's continuation has ended on belongs to that mode (near a
+    # crossing of two modes' frequencies): follow this one's own path too
+    for i in range(len(final)):
+        for j in range(len(final)):
+            if i == j:
+                continue
+            with np.errstate(invalid="ignore"):
+                same = np.abs(final[i] - final[j]) < close * np.abs(final[i])
+            idx = np.nonzero(same & (methods[i] == NEWTON) & (methods[j] != NEWTON))[0]
+            if idx.size:
+                final[i][idx], methods[i][idx] = _fallback(b.take(idx), starts[i][idx], seeds[i][idx], model,
+                                                           passive)
+    roots = []
+    for m, s, method in zip(modes, final, methods):
         r = RootArrays(m.name, s, method)
         if eigenvalues is not None:
             r.separation, r.eigen_mismatch = _separation(s, eigenvalues)
@@ -328,10 +393,9 @@ def _separation(s, lam):
     return np.min(d, axis=1) / np.abs(s), mism
 
 
-def _fallback(sub: Batch, uncoupled, seed, model, passive, nutation):
-    """Continuation (vectorised fixed steps, then adaptive per point where that failed),
-    confirmed on the batched eigenvalues of the closed-loop matrices."""
-    start = uncoupled - (sub.plant.sigma if (passive and nutation) else 0.0)
+def _fallback(sub: Batch, start, seed, model, passive):
+    """Continuation from the roots ``start`` at eps = 0 (vectorised fixed steps, then adaptive per
+    point where that failed), confirmed on the batched eigenvalues of the closed-loop matrices."""
     start = np.broadcast_to(start, (sub.n,)).astype(complex)
     sc, ok = continuation(sub, start, model, passive)
     for steps in (128, 512):                 # finer vectorised paths for the points that failed
@@ -358,9 +422,16 @@ def _fallback(sub: Batch, uncoupled, seed, model, passive, nutation):
 
 def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.ndarray]:
     """Each mode's root with the loop open: the root of the plant's S(s) = 0 (passive damping and
-    structural damping included with ``passive``), seeded by the mode's own dipole w - c."""
+    structural damping included with ``passive``), seeded by the mode's own dipole w - c. With a
+    damper (and ``passive``) the seed is moved by the damper's shift of the uncoupled nutation root
+    and snapped to the nearest eigenvalue of the plant before the Newton polish."""
     off = replace(b, num=[np.zeros(b.n)], den=[np.ones(b.n)], delay=np.zeros(b.n))
     p = b.plant
+    damped = uses_matrix(b, "coupled", passive)
+    lam = None
+    if damped:
+        A_, _, _ = state_matrices(p)
+        lam = np.linalg.eigvals(np.broadcast_to(A_, (b.n,) + A_.shape[-2:])).astype(complex)
     out = []
     for k, m in enumerate(modes):
         if m.is_nutation:
@@ -369,6 +440,12 @@ def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.
         else:
             A, B, C = 1 - m.coupling, 2 * m.zeta * m.omega, m.omega**2
         seed = (-B + 1j * np.sqrt(np.maximum(4 * A * C - B * B, 0.0))) / (2 * A)
+        if damped:
+            if m.is_nutation:
+                seed = seed + (m.uncoupled_net - (m.uncoupled - sig))
+            j = np.argmin(np.abs(lam - seed[:, None]), axis=1)
+            seed = lam[np.arange(b.n), j]
+            seed = seed.real + 1j * np.abs(seed.imag)
         s, _ = newton(off, seed, "coupled", passive)
         out.append(s)
     return out
