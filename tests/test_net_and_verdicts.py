@@ -156,3 +156,19 @@ def test_verdict_of_an_uncoupled_mode():
     assert v["loop_effect"] == "none"
     assert not v["stable"] and v["limited_by"] == "passive dedamping"     # the dedamper alone
     assert np.isclose(n["net_root"]["re"], n["open_root_re"])
+
+
+def test_open_loop_root_is_an_eigenvalue_of_the_plant(prolate):
+    """The loop-open reference of ``loop_effect`` is a root of the plant alone (its state matrix), with the
+    one-dipole shortcut (nutation only) and with Newton (nutation and a mode)."""
+    from dualspin.core.plant import state_matrices
+    from dualspin.params import one_point
+
+    single = design_from_dict({k: v for k, v in PROLATE.items() if k != "flex_modes"})
+    for d in (single, prolate):
+        a = analyze(d.vehicle, d.controller)
+        A, _, _ = state_matrices(one_point(d.vehicle, d.controller).plant)
+        lam = np.linalg.eigvals(A[0])
+        for m in a.modes:
+            s = complex(m.data["open_root_re"], m.data["open_root_im"])
+            assert np.min(np.abs(lam - s)) < 1e-9 * abs(s), (d.name, m.name)

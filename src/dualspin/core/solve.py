@@ -446,6 +446,9 @@ def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.
             j = np.argmin(np.abs(lam - seed[:, None]), axis=1)
             seed = lam[np.arange(b.n), j]
             seed = seed.real + 1j * np.abs(seed.imag)
+        if len(modes) == 1 and not damped:    # one dipole: S = w - c, and its root is the seed, exactly
+            out.append(seed.astype(complex))
+            continue
         s, _ = newton(off, seed, "coupled", passive)
         out.append(s)
     return out
