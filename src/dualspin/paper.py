@@ -148,8 +148,8 @@ def reproduce() -> Reproduction:
                         "the paper's value follows from its Eq. 25 with xi = 1/(tau omega_f); "
                         "the (1 - rho) correction moves it onto the exact root"))
         figs[f"fig9_{name}"] = sw.sweep(d, [sw.parse_vary(d, "flex_modes.0.frequency=5Hz:60Hz:221")], exact=True)
-    b = {x["result"].rsplit("_", 1)[-1] if "closed" not in x["result"] else "closed_form": x["crossing"]
-         for x in figs["fig9_paper_pointing"].boundaries}
+    cross = {x["result"]: x["crossing"] for x in figs["fig9_paper_pointing"].boundaries}
+    b = {k: cross.get(f"flex_modes.0.damping_ratio_{k}", math.nan) for k in ("published", "closed_form", "exact")}
     rows.append(Row("Ex. 2 with notch: stable for modes up to (Fig. 9)", "paper_pointing", "Hz", 32.0,
                     b.get("published", math.nan), b.get("closed_form", math.nan), b.get("exact", math.nan),
                     "where the closed-loop modal damping changes sign, mode frequency swept 5-60 Hz"))
