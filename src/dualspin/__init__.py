@@ -15,38 +15,79 @@ Quick use::
     a.nutation.tau_exact          # 131.0 s
 """
 
-from .analysis import (
-    Analysis,
-    FlexModeResult,
-    LoopResult,
-    NutationResult,
-    analyze,
-    closed_loop_eigenvalues,
-    mode_roots,
-)
-from .compensators import Controller, Stage
-from .config import Design, design_from_dict, load, load_example
-from .errors import (
-    ConfigError,
-    ConfigFileError,
-    ControllerError,
-    DualSpinError,
-    ModelError,
-)
-from .core.closedform import (
-    damping_ratio,
-    gyrostat_stable,
-    m_function,
-    phase_stabilizes,
-    tau_corrected,
-    tau_high_gain,
-    tau_low_gain,
-    tau_net,
-    tau_published,
-)
-from .paper import reproduce
-from .plant import eq6_tf, eq7_tf, eq8_tf, eq24_tf, plant_tf, state_space
-from .vehicle import DualSpinVehicle, FlexMode, PassiveDamping
+import importlib
+from typing import TYPE_CHECKING
+
+# The public names are imported on first use (PEP 562), so that ``import dualspin.cli`` (the
+# ``dualspin`` command's entry point) is cheap and the command installs its signal handling
+# before the heavy numerical imports: Ctrl-C during start-up then ends with one line, no traceback.
+_EXPORTS = {
+    ".analysis": ("Analysis", "FlexModeResult", "LoopResult", "NutationResult", "analyze",
+                  "closed_loop_eigenvalues", "mode_roots"),
+    ".compensators": ("Controller", "Stage"),
+    ".config": ("Design", "design_from_dict", "load", "load_example"),
+    ".errors": ("ConfigError", "ConfigFileError", "ControllerError", "DualSpinError", "ModelError"),
+    ".core.closedform": ("damping_ratio", "gyrostat_stable", "m_function", "phase_stabilizes", "tau_corrected",
+                         "tau_high_gain", "tau_low_gain", "tau_net", "tau_published"),
+    ".paper": ("reproduce",),
+    ".plant": ("eq6_tf", "eq7_tf", "eq8_tf", "eq24_tf", "plant_tf", "state_space"),
+    ".vehicle": ("DualSpinVehicle", "FlexMode", "PassiveDamping"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+
+if TYPE_CHECKING:  # pragma: no cover - for static tools; the same names, imported eagerly
+    from .analysis import (
+        Analysis,
+        FlexModeResult,
+        LoopResult,
+        NutationResult,
+        analyze,
+        closed_loop_eigenvalues,
+        mode_roots,
+    )
+    from .compensators import Controller, Stage
+    from .config import Design, design_from_dict, load, load_example
+    from .errors import (
+        ConfigError,
+        ConfigFileError,
+        ControllerError,
+        DualSpinError,
+        ModelError,
+    )
+    from .core.closedform import (
+        damping_ratio,
+        gyrostat_stable,
+        m_function,
+        phase_stabilizes,
+        tau_corrected,
+        tau_high_gain,
+        tau_low_gain,
+        tau_net,
+        tau_published,
+    )
+    from .paper import reproduce
+    from .plant import eq6_tf, eq7_tf, eq8_tf, eq24_tf, plant_tf, state_space
+    from .vehicle import DualSpinVehicle, FlexMode, PassiveDamping
+
+
+def __getattr__(name: str):
+    """A public name (imported on first use) or a submodule (``dualspin.plant``)."""
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+        globals()[name] = value
+        return value
+    if not name.startswith("__"):
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __version__ = "0.1.0"
 

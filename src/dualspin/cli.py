@@ -11,11 +11,16 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
+try:  # Ctrl-C while numpy loads, before main's handling is in place: one line, no traceback
+    import numpy as np
+except KeyboardInterrupt:  # pragma: no cover - timing dependent
+    sys.stderr.write("dualspin: interrupted\n")
+    raise SystemExit(130) from None
 
 from .errors import DualSpinError
-from .output import CsvSink, dumps, fmt_cell, save_figure, write_atomic
-from .textout import tune_table
+
+# The numerical modules (``output``, ``textout`` and every study) are imported inside the commands,
+# after ``main`` has installed its signal handling, so an interrupted start-up ends with one line.
 
 EXIT_BAD_INPUT = 2
 
@@ -52,19 +57,68 @@ def _positive_int(name):
     return conv
 
 
+def _seed(name):
+    """argparse type: a random seed, an integer from 0 to 2**64 - 1 (numpy refuses negative seeds)."""
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text[:40]!r}") from None
+        if not 0 <= v < 2**64:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer from 0 to 2**64 - 1, got {text[:40]}")
+        return v
+    return conv
+
+
+def _finite_float(name):
+    """argparse type: a finite float (no nan, no inf)."""
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text[:40]!r}") from None
+        if not np.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number, got {text[:40]!r}")
+        return v
+    return conv
+
+
+def _path(name):
+    """argparse type: a file or folder path, not empty and without NUL characters."""
+    def conv(text):
+        if not text.strip() or "\0" in text:
+            raise argparse.ArgumentTypeError(f"{name} needs a file name, got {text[:40]!r}")
+        return text
+    return conv
+
+
 def _check_plot_format(path) -> None:
     """``--plot F``: F must end in an image format matplotlib writes (.png, .svg, .pdf, ...)."""
-    from matplotlib.backend_bases import FigureCanvasBase
+    from .output import check_image_format
 
-    fmt = Path(path).suffix[1:].lower()
-    if fmt not in FigureCanvasBase.get_supported_filetypes():
-        raise DualSpinError(f"{path}: unknown image format {fmt!r}; end the file name in .png, .svg or .pdf",
-                            "--plot")
+    check_image_format(path, "--plot")
+
+
+def _check_outputs(args, *names) -> None:
+    """Validate every output option given (``csv``, ``plot``, ``output``) before any computation:
+    folder exists or can be created and is writable, not a folder, a known image format."""
+    from .output import check_target
+
+    flags = {"csv": "--csv", "plot": "--plot", "output": "-o"}
+    seen = {}
+    for name in names:
+        path = getattr(args, name, None)
+        if path is not None:
+            real = check_target(path, flags[name], image=name == "plot")
+            if real in seen and (real.is_file() or not real.exists()):   # a device may take both
+                raise DualSpinError(f"{path} is also the file of {seen[real]}", flags[name])
+            seen[real] = flags[name]
 
 
 def cmd_sweep(args) -> int:
     import time
 
+    from .output import CsvSink, abort_all, commit_all, dumps, fmt_cell
     from . import sweep as sw
     from .config import load
     from .progress import Progress
@@ -81,6 +135,8 @@ def cmd_sweep(args) -> int:
         raise DualSpinError("--y only applies with --plot", "--y")
     if args.plot:  # fail fast, before the sweep runs and before any file is written
         _check_plot_format(args.plot)
+    _check_outputs(args, "csv", "plot")
+    if args.plot:
         if args.y:
             names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
             if args.y not in names:
@@ -107,16 +163,10 @@ def cmd_sweep(args) -> int:
             from . import plots
             fig = plots.sweep_figure(result, args.y, title=d.name)
             target = Path(args.plot)
-            part = plots.save(fig, target, commit=False)
-        if sink:
-            sink.commit()
-        if part is not None:
-            os.replace(part, target)
+            part = plots.save(fig, target, commit=False, option="--plot")
+        commit_all([sink, part])   # both or neither
     except BaseException:
-        if sink:
-            sink.abort()
-        if part is not None:
-            part.unlink(missing_ok=True)
+        abort_all([sink, part])
         raise
     if args.json:
         print(dumps(result.to_dict()))
@@ -150,6 +200,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
+    from .output import dumps
     from . import montecarlo as mc
     from .params import parameter_kind
     from .config import load
@@ -189,12 +240,14 @@ def cmd_simulate(args) -> int:
     import time
     import warnings
 
+    from .output import CsvSink, abort_all, commit_all, dumps
     from .analysis import analyze
     from .config import load
     from .simulate import SimOptions, simulate
     from .units import cli_quantity
 
     d = load(args.config)
+    _check_outputs(args, "csv", "plot")
     opt = SimOptions(
         model=args.model,
         duration=cli_quantity(args.duration, "--duration", "time") if args.duration is not None else None,
@@ -215,13 +268,19 @@ def cmd_simulate(args) -> int:
     wall = time.perf_counter() - t0
     for w in r.warnings:
         print(f"dualspin: warning: {w}", file=sys.stderr)
-    if args.csv:
-        sink = CsvSink(args.csv)
-        sink.write({}, r.columns())
-        sink.commit()
-    if args.plot:
-        from . import plots
-        plots.save(plots.transient_figure(r, title=f"{d.name}: {r.model} simulation"), args.plot)
+    sink, part = None, None
+    try:   # the CSV and the plot commit together or not at all
+        if args.csv:
+            sink = CsvSink(args.csv)
+            sink.write({}, r.columns())
+        if args.plot:
+            from . import plots
+            part = plots.save(plots.transient_figure(r, title=f"{d.name}: {r.model} simulation"), args.plot,
+                              commit=False, option="--plot")
+        commit_all([sink, part])
+    except BaseException:
+        abort_all([sink, part])
+        raise
     out = r.to_dict()
     out["wall_time_s"] = wall
     if a.nutation:
@@ -268,6 +327,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .output import write_atomic
     from .params import parameter_kind
     from .config import load
     from .progress import Progress
@@ -277,12 +337,11 @@ def cmd_report(args) -> int:
     d = load(args.config)
     parameter_kind(d, args.locus)          # a bad --locus fails before any work
     out = Path(args.output)
-    if out.exists() and out.is_dir():
-        raise DualSpinError(f"{out} is a directory", "-o")
+    _check_outputs(args, "output")
     with Progress(10, "report", delay=0.0) as prog:
         review = build_review(d, prog, simulate_model=args.model, locus_key=args.locus)
         text = render_html(review, prog)
-    write_atomic(out, text)
+    write_atomic(out, text, "-o")
     print(f"wrote {out} ({len(text) / 1e6:.1f} MB, self-contained)")
     return 0
 
@@ -290,6 +349,7 @@ def cmd_report(args) -> int:
 def cmd_tune(args) -> int:
     import time
 
+    from .textout import tune_table
     from .config import load
     from .design import parse_constraint, parse_free, tune
     from .progress import Progress
@@ -297,6 +357,7 @@ def cmd_tune(args) -> int:
     d = load(args.config)
     free = [parse_free(d, f) for f in args.free]
     cons = [parse_constraint(c) for c in args.constraint or []]
+    _check_outputs(args, "output")
     t0 = time.perf_counter()
     with Progress(args.maxiter, "tune (global search)") as prog:
         r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog)
@@ -309,17 +370,19 @@ def cmd_tune(args) -> int:
 def _write_design(r, raw: dict, output, header: str, key: str) -> int:
     """Refuse an infeasible result (the best found is already printed), else write the configuration."""
     from .config import to_toml
+    from .output import write_atomic
 
     if not r.feasible:
         raise DualSpinError("no design meets the constraints; best found above: " + "; ".join(r.failed_constraints()),
                             key)
     if output:
-        write_atomic(Path(output), header + "\n" + to_toml(raw))
+        write_atomic(Path(output), header + "\n" + to_toml(raw), "-o")
         print(f"  wrote {output}")
     return 0
 
 
 def cmd_notch(args) -> int:
+    from .textout import tune_table
     from .config import load
     from .design import design_notch, parse_constraint, stable_bands
     from .progress import Progress
@@ -328,12 +391,15 @@ def cmd_notch(args) -> int:
     d = load(args.config)
     parts = args.band.split(":")
     if len(parts) != 2:
-        raise DualSpinError(f"--band {args.band!r}: expected LO:HI, e.g. 10Hz:30Hz", "--band")
+        raise DualSpinError(f"--band {args.band[:40]!r}: expected LO:HI, e.g. 10Hz:30Hz", "--band")
     lo, hi = (cli_quantity(x.strip(), "--band", "frequency") for x in parts)
+    if not 0 < lo < hi:
+        raise DualSpinError(f"--band {args.band[:40]!r}: needs 0 < LO < HI (got {lo:g} Hz to {hi:g} Hz)", "--band")
     cons = [parse_constraint(c) for c in args.constraint or []]
     if not 0 <= args.mode < len(d.vehicle.flex_modes):
         raise DualSpinError(f"no flexible mode {args.mode}; the configuration has {len(d.vehicle.flex_modes)}",
                             "--mode")
+    _check_outputs(args, "output")
     f_lo, f_hi = min(lo / 3, 1.0), max(3 * hi, 100.0)
     before = stable_bands(d, args.mode, f_lo, f_hi)
     with Progress(40, "notch (global search)") as prog:
@@ -350,6 +416,7 @@ def cmd_notch(args) -> int:
 
 
 def cmd_analyze(args) -> int:
+    from .output import dumps
     from .analysis import analyze
     from .config import load
     from .textout import analysis_text
@@ -360,21 +427,32 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+REPRODUCE_FILES = tuple(f"{n}.{e}" for n in ("fig3", "fig6", "fig7", "fig9", "fig10") for e in ("png", "svg")) \
+    + ("table.md", "table.json")
+
+
 def cmd_reproduce(args) -> int:
+    from .output import StagedDir, dumps, save_figure, write_atomic
     from .paper import reproduce
 
-    rep = reproduce()
-    if args.out:
-        from . import plots
+    # written into a staging folder beside DIR and swapped in at the end: DIR holds the old set
+    # of files or the new one, never a mix (validated, and refused if it holds other files, first)
+    stage = StagedDir(args.out, REPRODUCE_FILES, "--out") if args.out else None
+    try:
+        rep = reproduce()
+        if stage:
+            from . import plots
 
-        out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise DualSpinError(f"--out {out}: exists and is not a directory", "--out")
-        for name, fig in plots.paper_figures(rep).items():
-            save_figure(fig, out / f"{name}.svg")
-            plots.save(fig, out / f"{name}.png")
-        write_atomic(out / "table.md", rep.to_markdown())
-        write_atomic(out / "table.json", dumps(rep.to_dict()) + "\n")
+            for name, fig in plots.paper_figures(rep).items():
+                save_figure(fig, stage.file(f"{name}.svg"), option="--out")
+                plots.save(fig, stage.file(f"{name}.png"), option="--out")
+            write_atomic(stage.file("table.md"), rep.to_markdown(), "--out")
+            write_atomic(stage.file("table.json"), dumps(rep.to_dict()) + "\n", "--out")
+            stage.commit()
+    except BaseException:
+        if stage:
+            stage.abort()
+        raise
     print(dumps(rep.to_dict()) if args.json else rep.to_text())
     return 0
 
@@ -407,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="the paper's examples: table of paper vs computed",
                        description="Reproduce every number the paper publishes: paper, published "
                                    "formula, corrected formula, exact root.")
-    r.add_argument("--out", metavar="DIR", help="also write the figures (fig3, fig6, fig7, fig9, fig10 as "
+    r.add_argument("--out", metavar="DIR", type=_path("--out"), help="also write the figures (fig3, fig6, fig7, fig9, fig10 as "
                                                  "PNG and SVG) and table.md, table.json into DIR")
     r.add_argument("--json", action="store_true", help="print the table as JSON")
     r.set_defaults(func=cmd_reproduce)
@@ -420,9 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dotted key and range with units, e.g. vehicle.spin_rate=20rpm:120rpm:101 "
                         "(append :log for log spacing); repeat for a grid")
     s.add_argument("--exact", action="store_true", help="also solve the exact closed-loop roots")
-    s.add_argument("--csv", metavar="F", help="write every point to F (streamed)")
+    s.add_argument("--csv", metavar="F", type=_path("--csv"), help="write every point to F (streamed)")
     s.add_argument("--json", action="store_true", help="print {keys, points, boundaries}")
-    s.add_argument("--plot", metavar="F", help="draw the result against the first key (PNG/SVG/PDF)")
+    s.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the result against the first key (PNG/SVG/PDF)")
     s.add_argument("--y", metavar="COLUMN", help="result column to plot (default: nutation tau or mode damping)")
     _parallel_args(s)
     s.set_defaults(func=cmd_sweep)
@@ -437,21 +515,21 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--duration", metavar="S", help="simulated time, e.g. 900 or '15 min' (default 900 s "
                                                   "with nutation, about 12 decay times otherwise)")
     sm.add_argument("--nutation-rate", metavar="RATE", help="initial transverse rate (default 0.005 rad/s)")
-    sm.add_argument("--mode-amplitude", type=float, default=1e-3, metavar="Q",
+    sm.add_argument("--mode-amplitude", type=_finite_float("--mode-amplitude"), default=1e-3, metavar="Q",
                     help="initial modal coordinate of every flexible mode (default 1e-3)")
     sm.add_argument("--open-loop", action="store_true", help="despin controller off")
-    sm.add_argument("--rtol", type=float, default=1e-10, help="nonlinear integrator relative tolerance")
-    sm.add_argument("--atol", type=float, default=1e-13, help="nonlinear integrator absolute tolerance")
+    sm.add_argument("--rtol", type=_finite_float("--rtol"), default=1e-10, help="nonlinear integrator relative tolerance")
+    sm.add_argument("--atol", type=_finite_float("--atol"), default=1e-13, help="nonlinear integrator absolute tolerance")
     sm.add_argument("--json", action="store_true", help="print the JSON result")
-    sm.add_argument("--csv", metavar="F", help="write the time histories to F")
-    sm.add_argument("--plot", metavar="F", help="draw the time histories (PNG/SVG/PDF)")
+    sm.add_argument("--csv", metavar="F", type=_path("--csv"), help="write the time histories to F")
+    sm.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the time histories (PNG/SVG/PDF)")
     sm.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("report", help="one self-contained HTML design report with plots",
                         description="Write a self-contained HTML report: verdicts, tables, Figs. 3/6/9-style "
                                     "plots, Bode/Nichols, root locus, time response, inputs.")
     rp.add_argument("config", metavar="CONFIG")
-    rp.add_argument("-o", "--output", required=True, metavar="report.html")
+    rp.add_argument("-o", "--output", required=True, type=_path("-o"), metavar="report.html")
     rp.add_argument("--model", choices=["linear", "nonlinear"], default="linear",
                     help="model for the time response (default linear)")
     rp.add_argument("--locus", default="controller.gain", metavar="KEY",
@@ -468,8 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--constraint", action="append", metavar="C",
                     help="phase_margin>=30deg, gain_margin>=6dB, crossover<=2rad/s, stable_band=10Hz:40Hz, "
                          "spin_rate=60rpm:80rpm (repeatable)")
-    tu.add_argument("-o", "--output", metavar="tuned.toml", help="write the tuned configuration")
-    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("-o", "--output", metavar="tuned.toml", type=_path("-o"), help="write the tuned configuration")
+    tu.add_argument("--seed", type=_seed("--seed"), default=0)
     tu.add_argument("--maxiter", type=_positive_int("--maxiter"), default=60, help="global-search generations")
     tu.set_defaults(func=cmd_tune)
 
@@ -481,8 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     no.add_argument("--band", required=True, metavar="LO:HI", help="mode frequency band, e.g. 10Hz:30Hz")
     no.add_argument("--constraint", action="append", metavar="C",
                     help="loop constraints (default phase_margin>=30deg and gain_margin>=6dB)")
-    no.add_argument("-o", "--output", metavar="F", help="write the configuration with the notch")
-    no.add_argument("--seed", type=int, default=0)
+    no.add_argument("-o", "--output", metavar="F", type=_path("-o"), help="write the configuration with the notch")
+    no.add_argument("--seed", type=_seed("--seed"), default=0)
     no.set_defaults(func=cmd_notch)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
@@ -491,7 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--samples", type=_positive_int("--samples"), required=True, metavar="N")
     m.add_argument("--disperse", action="append", required=True, metavar="KEY=DIST",
                    help="KEY=normal(MEAN,SD) or KEY=uniform(LO,HI), with units; repeat for more keys")
-    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    m.add_argument("--seed", type=_seed("--seed"), default=0, help="random seed (default 0)")
     m.add_argument("--closed-form", action="store_true", help="closed forms only (no exact roots)")
     m.add_argument("--json", action="store_true", help="print the JSON summary")
     _parallel_args(m)
@@ -509,7 +587,49 @@ def _parallel_args(p) -> None:
     p.add_argument("--dask", metavar="ADDRESS", help="run on a Dask cluster (scheduler address, or 'local')")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so every temporary file is removed on the way out."""
+
+
+def _on_sigterm(signum, frame):
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)   # a second SIGTERM must not cut the clean-up short
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _signals():
+    """SIGTERM handled like SIGINT while the command runs (the previous handlers restored after, so an
+    in-process caller keeps its own); a no-op outside the main thread, where handlers cannot be set."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
+    old_int = None
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:   # an ignored Ctrl-C stays ignored
+        old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        if old_int is not None:
+            signal.signal(signal.SIGINT, old_int)
+
+
 def main(argv=None) -> int:
+    with _signals():   # first, before the heavy imports of the commands
+        try:
+            return _main(argv)
+        except KeyboardInterrupt as e:
+            print("dualspin: interrupted", file=sys.stderr)
+            return 143 if isinstance(e, Terminated) else 130
+
+
+def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -517,9 +637,6 @@ def main(argv=None) -> int:
     except DualSpinError as e:
         print(f"dualspin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("dualspin: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:          # output piped into `head` and the like: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

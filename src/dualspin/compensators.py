@@ -44,7 +44,7 @@ STAGE_KEYS: dict[str, dict[str, str]] = {
     "lowpass2": {"omega": "angular_rate", "zeta": "dimensionless"},
     "biquad": {"omega_num": "angular_rate", "zeta_num": "dimensionless",
                "omega_den": "angular_rate", "zeta_den": "dimensionless"},
-    "delay": {"time": "time"},
+    "delay": {"time": "delay"},
     "tf": {"num": "coefficients", "den": "coefficients"},
 }
 

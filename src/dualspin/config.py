@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .compensators import STAGE_KEYS, Controller, Sampling, Stage
 from .errors import ConfigError, ConfigFileError, DualSpinError
-from .units import parse_quantity
+from .units import MAX_STAGES, parse_quantity
 from .vehicle import Damper, DualSpinVehicle, FlexMode, PassiveDamping
 
 TOP_KEYS = {"name", "description", "vehicle", "controller", "flex_modes", "passive", "damper"}
@@ -84,6 +84,9 @@ def _stage(d, i: int) -> Stage:
             if not isinstance(v, list) or not v:
                 raise ConfigError("expected a non-empty list of SI coefficients, highest power first",
                                   f"{key}.{k}")
+            if len(v) > MAX_STAGES + 1:
+                raise ConfigError(f"at most {MAX_STAGES + 1} coefficients (order {MAX_STAGES}), got {len(v)}",
+                                  f"{key}.{k}")
             params[k] = [parse_quantity(x, f"{key}.{k}.{j}", "dimensionless") for j, x in enumerate(v)]
         else:
             params[k] = parse_quantity(v, f"{key}.{k}", kind)
@@ -99,6 +102,8 @@ def controller_from_dict(d) -> Controller:
     stages = d.get("stages", [])
     if not isinstance(stages, list):
         raise ConfigError("expected an array of stage tables", "controller.stages")
+    if len(stages) > MAX_STAGES:
+        raise ConfigError(f"at most {MAX_STAGES} stages, got {len(stages)}", "controller.stages")
     sampling = None
     if "sample_time" in d:
         sampling = Sampling(
@@ -199,6 +204,8 @@ def read_toml(path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: invalid TOML: {e}") from None
+    except RecursionError:      # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(f"{p}: invalid TOML: arrays or inline tables nested too deeply") from None
 
 
 def load(path) -> Design:

@@ -43,7 +43,7 @@ from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
 from .results import evaluate_batch, mode_names
-from .units import cli_quantity, ureg
+from .units import check_range, cli_quantity, shorten, ureg
 
 OBJECTIVES = ("nutation", "flex", "all")
 BAND_POINTS = 25
@@ -65,7 +65,7 @@ def parse_free(design: Design, text: str) -> Free:
     """``KEY=LO:HI`` with units."""
     m = re.match(r"^\s*([^=\s]+)\s*=\s*([^:]+):([^:]+)\s*$", text)
     if not m:
-        raise ConfigError(f"--free {text!r}: expected KEY=LO:HI (e.g. controller.gain=0.1:3)", "--free")
+        raise ConfigError(f"--free {shorten(text)}: expected KEY=LO:HI (e.g. controller.gain=0.1:3)", "--free")
     key, a, b = m.groups()
     kind = parameter_kind(design, key)
     if kind == "dimensionless" and key.split(".")[-1] in ("num", "den"):
@@ -73,9 +73,9 @@ def parse_free(design: Design, text: str) -> Free:
     lo, hi = cli_quantity(a.strip(), key, kind), cli_quantity(b.strip(), key, kind)
     if key == "controller.gain" and _bare(a) and _bare(b):
         # the paper's gains are in ft lbf/deg; a bare range for the gain is read in the unit of the file
-        lo, hi = (_in_file_unit(design, key, float(x)) for x in (a, b))
+        lo, hi = (check_range(_in_file_unit(design, key, float(x)), key, kind, x.strip()) for x in (a, b))
     if not lo < hi:
-        raise ConfigError(f"--free {text!r}: LO must be below HI", key)
+        raise ConfigError(f"--free {shorten(text)}: LO must be below HI", key)
     return Free(key, kind, lo, hi)
 
 
@@ -117,6 +117,7 @@ class Constraint:
 
 
 _KINDS = {"phase_margin": "angle", "gain_margin": "dB", "crossover": "angular_rate"}
+MAX_DB = 1000.0      # largest |gain margin| a constraint may state, dB
 
 
 def parse_constraint(text: str) -> Constraint:
@@ -124,26 +125,30 @@ def parse_constraint(text: str) -> Constraint:
     ``spin_rate=60rpm:80rpm``."""
     m = re.match(r"^\s*(\w+)\s*(>=|<=|=)\s*(.+?)\s*$", text)
     if not m:
-        raise ConfigError(f"--constraint {text!r}: expected e.g. phase_margin>=30deg", "--constraint")
+        raise ConfigError(f"--constraint {shorten(text)}: expected e.g. phase_margin>=30deg", "--constraint")
     name, op, rhs = m.groups()
     if name in ("stable_band", "spin_rate"):
         if op != "=" or rhs.count(":") != 1:
-            raise ConfigError(f"--constraint {text!r}: expected {name}=LO:HI", "--constraint")
+            raise ConfigError(f"--constraint {shorten(text)}: expected {name}=LO:HI", "--constraint")
         kind = "frequency" if name == "stable_band" else "angular_rate"
         lo, hi = (cli_quantity(x.strip(), f"--constraint {name}", kind) for x in rhs.split(":"))
         if not 0 < lo < hi:
-            raise ConfigError(f"--constraint {text!r}: needs 0 < LO < HI", "--constraint")
+            raise ConfigError(f"--constraint {shorten(text)}: needs 0 < LO < HI", "--constraint")
         return Constraint(name, lo=lo, hi=hi)
     if name not in _KINDS:
-        raise ConfigError(f"--constraint {text!r}: unknown constraint {name!r}; expected phase_margin, "
+        raise ConfigError(f"--constraint {shorten(text)}: unknown constraint {name!r}; expected phase_margin, "
                           "gain_margin, crossover, stable_band or spin_rate", "--constraint")
     if op == "=":
-        raise ConfigError(f"--constraint {text!r}: use >= or <=", "--constraint")
+        raise ConfigError(f"--constraint {shorten(text)}: use >= or <=", "--constraint")
     if _KINDS[name] == "dB":
         mm = re.match(r"^([-+0-9.eE]+)\s*(dB)?$", rhs)
-        if not mm:
-            raise ConfigError(f"--constraint {text!r}: expected a value in dB", "--constraint")
-        value = float(mm.group(1))
+        try:
+            value = float(mm.group(1)) if mm else math.nan
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and abs(value) <= MAX_DB):
+            raise ConfigError(f"--constraint {shorten(text)}: expected a value in dB between -{MAX_DB:g} "
+                              f"and {MAX_DB:g}, e.g. gain_margin>=6dB", "--constraint")
     else:
         value = cli_quantity(rhs, f"--constraint {name}", _KINDS[name])
         if name == "phase_margin":

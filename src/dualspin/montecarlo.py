@@ -28,7 +28,7 @@ from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
 from .sweep import CHUNK, evaluate
-from .units import cli_quantity
+from .units import cli_quantity, shorten
 
 PERCENTILES = (1, 5, 50, 95, 99)
 N_WORST = 5
@@ -61,16 +61,16 @@ def parse_disperse(design: Design, text: str) -> Dispersion:
     or one unit may follow the parentheses (``normal(30, 5) slug*ft**2``)."""
     m = _DISP.match(text)
     if not m:
-        raise ConfigError(f"--disperse {text!r}: expected KEY=normal(MEAN,SD) or KEY=uniform(LO,HI)",
+        raise ConfigError(f"--disperse {shorten(text)}: expected KEY=normal(MEAN,SD) or KEY=uniform(LO,HI)",
                           "--disperse")
     key, dist, a, b, unit = m.groups()
     kind = parameter_kind(design, key)
     a, b = (f"{x.strip()} {unit}".strip() if unit else x.strip() for x in (a, b))
     x, y = cli_quantity(a, key, kind), cli_quantity(b, key, kind)
     if dist == "normal" and not y > 0:
-        raise ConfigError(f"--disperse {text!r}: the standard deviation must be positive", key)
+        raise ConfigError(f"--disperse {shorten(text)}: the standard deviation must be positive", key)
     if dist == "uniform" and not x < y:
-        raise ConfigError(f"--disperse {text!r}: uniform(LO, HI) needs LO < HI", key)
+        raise ConfigError(f"--disperse {shorten(text)}: uniform(LO, HI) needs LO < HI", key)
     return Dispersion(key, dist, x, y)
 
 

@@ -1,18 +1,42 @@
-"""Writing results: strict JSON, atomic files, streamed CSV.
+"""Writing results: strict JSON, atomic files, streamed CSV, figures.
 
-Nothing is ever left half-written: files are written to a temporary file in
-the target folder and renamed into place when complete.
+Every file the program writes goes through this module (one output layer):
+
+* A regular file (or a new one) is written to a temporary file created with
+  ``O_EXCL`` under an unpredictable name (:func:`tempfile.mkstemp`) in the
+  target's own folder, and renamed over the target when complete: nothing is
+  ever left half-written, and a planted file or symlink beside the target is
+  never followed.
+* A target that exists and is not a regular file (a device such as
+  ``/dev/null`` or ``/dev/full``, a FIFO) is written directly and never
+  replaced: ``os.replace`` would swap the device node for a regular file.
+* A target that is a symlink is followed: the file it points to is written
+  (atomically, in that file's folder) and the link itself is left as it is.
+* :func:`check_target` validates a target before any computation (folder
+  exists or can be created and is writable, the path is not a folder, the
+  format is known), so a bad output fails fast with one line naming its option.
+* Several outputs of one command commit together (:func:`commit_all`): each is
+  completed (flushed, closed) before any of them is renamed into place.
+
+Write errors (``ENOSPC`` on ``/dev/full``, ``EACCES``, ...) become a
+:class:`~dualspin.errors.DualSpinError` naming the option: one line, exit 2.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import json
 import math
 import os
+import shutil
+import stat
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .errors import DualSpinError
 
 
 def _clean(x):
@@ -41,19 +65,181 @@ def _umask() -> int:
     return mask
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, so no half-written file is left."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _write_error(path, option, e: OSError, what: str = "cannot write") -> DualSpinError:
+    reason = e.strerror or str(e)
+    return DualSpinError(f"{path}: {what}: {reason}", option)
+
+
+def _resolve(path) -> Path:
+    """The file actually written: symlinks followed (a dangling link: the file it names)."""
+    return Path(os.path.realpath(Path(path)))
+
+
+def _is_special(p: Path) -> bool:
+    """An existing target that is not a regular file (device, FIFO, socket): written in place."""
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        return not stat.S_ISREG(os.stat(p).st_mode) and not stat.S_ISDIR(os.stat(p).st_mode)
+    except OSError:
+        return False
+
+
+def image_format(path) -> str:
+    """The image format of ``path`` from its extension (``png``, ``svg``, ``pdf``, ...)."""
+    return Path(path).suffix[1:].lower()
+
+
+def check_image_format(path, option: str | None = "--plot") -> str:
+    """``F`` must end in an image format matplotlib writes; returns the format."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = image_format(path)
+    if fmt not in FigureCanvasBase.get_supported_filetypes():
+        raise DualSpinError(f"{path}: unknown image format {fmt!r}; end the file name in .png, .svg or .pdf",
+                            option)
+    return fmt
+
+
+def check_target(path, option: str | None = None, image: bool = False) -> Path:
+    """Validate an output file before any computation; returns the (resolved) file to write.
+
+    Fails with one line naming ``option`` when the path is empty or a folder, its folder cannot be
+    created or written, or (``image``) the extension is not an image format. The folder is created
+    when missing (as the writers do)."""
+    text = os.fspath(path)
+    if not text:
+        raise DualSpinError("empty file name", option)
+    if image:
+        check_image_format(path, option)
+    real = _resolve(path)
+    if text.endswith(os.sep) or real.is_dir():
+        raise DualSpinError(f"{path} is a directory", option)
+    if _is_special(real):
+        if not os.access(real, os.W_OK):
+            raise DualSpinError(f"{path}: cannot write: permission denied", option)
+        return real
+    if os.path.islink(path) and not real.parent.is_dir():   # a dangling link creates no folders
+        raise DualSpinError(f"{path}: a symlink to {real}, whose folder does not exist", option)
+    try:
+        real.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _write_error(path, option, e, "cannot create its folder") from None
+    if not real.parent.is_dir():
+        raise DualSpinError(f"{path}: {real.parent} is not a directory", option)
+    try:  # the real test of writability (root passes os.access on read-only or virtual file systems)
+        fd, probe = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise _write_error(path, option, e, f"cannot write in {real.parent}") from None
+    return real
+
+
+class OutputFile:
+    """One file being written: a temporary sibling of a regular target (renamed over it by
+    :meth:`commit`), or a device/FIFO target itself. ``f`` is the open file object."""
+
+    def __init__(self, path, option: str | None = None, binary: bool = False):
+        self.path = Path(path)            # as given, for messages
+        self.option = option
+        self.target = _resolve(path)
+        self.direct = _is_special(self.target)
+        self.tmp: str | None = None
+        self.f = None
+        mode = "wb" if binary else "w"
+        kw = {} if binary else {"encoding": "utf-8", "newline": ""}
+        try:
+            if self.direct:
+                self.f = open(self.target, mode, **kw)
+            else:
+                if self.target.is_dir():
+                    raise IsADirectoryError(21, "Is a directory")
+                self.target.parent.mkdir(parents=True, exist_ok=True)
+                fd, self.tmp = tempfile.mkstemp(dir=self.target.parent, prefix=f".{self.target.name}.",
+                                                suffix=".tmp")
+                self.f = os.fdopen(fd, mode, **kw)
+        except OSError as e:
+            self.abort()
+            raise _write_error(self.path, option, e) from None
+
+    def write(self, data) -> None:
+        try:
+            self.f.write(data)
+        except OSError as e:
+            self.abort()
+            raise _write_error(self.path, self.option, e) from None
+
+    def finish(self) -> None:
+        """Complete the content (flush and close: a full device fails here); not yet in place."""
+        if self.f is None or self.f.closed:
+            return
+        try:
+            self.f.close()
+        except OSError as e:
+            self.abort()
+            raise _write_error(self.path, self.option, e) from None
+
+    def publish(self) -> None:
+        """Rename the completed temporary file over the target (nothing to do for a device)."""
+        if self.tmp is None:
+            return
+        try:
+            os.chmod(self.tmp, 0o666 & ~_umask())
+            os.replace(self.tmp, self.target)
+        except OSError as e:
+            self.abort()
+            raise _write_error(self.path, self.option, e) from None
+        self.tmp = None
+
+    def commit(self) -> None:
+        self.finish()
+        self.publish()
+
+    def abort(self) -> None:
+        """Drop the temporary file (never raises)."""
+        if self.f is not None:
+            with contextlib.suppress(OSError):
+                self.f.close()
+        if self.tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.tmp)
+            self.tmp = None
+
+
+def commit_all(files) -> None:
+    """Commit several outputs together: all completed first, then all renamed into place, so a
+    failure of one (a full disk, a full device) leaves none of them changed. Aborts all on error."""
+    files = [f for f in files if f is not None]
+    try:
+        for f in files:
+            f.finish()
+        for f in files:
+            f.publish()
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        abort_all(files)
         raise
+
+
+def abort_all(files) -> None:
+    for f in files:
+        if f is not None:
+            f.abort()
+
+
+def write_atomic(path, text: str, option: str | None = None) -> None:
+    """Write ``text`` to ``path`` via a temporary file, so no half-written file is left."""
+    out = stage_text(path, text, option)
+    out.commit()
+
+
+def stage_text(path, text: str, option: str | None = None) -> OutputFile:
+    """``text`` written to the temporary file of ``path``, not yet committed."""
+    out = OutputFile(path, option)
+    try:
+        out.write(text)
+    except BaseException:
+        out.abort()
+        raise
+    return out
 
 
 def fmt_cell(v) -> str:
@@ -63,55 +249,119 @@ def fmt_cell(v) -> str:
     return f"{v:.10g}"
 
 
-def part_path(path: Path) -> Path:
-    """The hidden sibling a file is written to before it is renamed into place (keeps the suffix,
-    so the format is still known from it)."""
-    path = Path(path)
-    return path.with_name(f".{path.name}.part{path.suffix}")
-
-
-def save_figure(fig, path, commit: bool = True) -> Path:
-    """Write a matplotlib figure atomically: to :func:`part_path`, then renamed to ``path``
-    (``commit=False`` leaves it at the returned part path, for the caller to rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    part = part_path(path)
+def save_figure(fig, path, commit: bool = True, option: str | None = None):
+    """Write a matplotlib figure atomically, format from the extension of ``path``
+    (``commit=False`` returns the uncommitted :class:`OutputFile`, for the caller to
+    :meth:`~OutputFile.commit` or :meth:`~OutputFile.abort`)."""
+    fmt = check_image_format(path, option)
+    out = OutputFile(path, option, binary=True)
     try:
-        fig.savefig(part, dpi=120)
+        fig.savefig(out.f, format=fmt, dpi=120)
+        if commit:
+            out.commit()
+    except OSError as e:
+        out.abort()
+        raise _write_error(path, option, e) from None
     except BaseException:
-        part.unlink(missing_ok=True)
+        out.abort()
         raise
-    if commit:
-        os.replace(part, path)
-    return part
+    return out
 
 
 class CsvSink:
     """Streams column chunks (sweep points, time histories) into a CSV file written atomically
-    (temp file, renamed at the end)."""
+    (temp file, renamed at the end; a device is written directly)."""
 
-    def __init__(self, path):
+    def __init__(self, path, option: str | None = "--csv"):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
-        self.f = os.fdopen(fd, "w", encoding="utf-8")
+        self.out = OutputFile(path, option)
         self.header = None
 
     def write(self, values: dict, cols: dict) -> None:
         data = {**values, **cols}
         if self.header is None:
             self.header = list(data)
-            self.f.write(",".join(self.header) + "\n")
+            self.out.write(",".join(self.header) + "\n")
         arrs = [np.asarray(data[k]) for k in self.header]
         fmt = ",".join("%d" if a.dtype == bool or a.dtype.kind in "iu" else "%.10g" for a in arrs)
         rows = zip(*[a.astype(int).tolist() if a.dtype == bool else a.tolist() for a in arrs])
-        self.f.write("\n".join(fmt % r for r in rows) + "\n")
+        self.out.write("\n".join(fmt % r for r in rows) + "\n")
+
+    def finish(self) -> None:
+        self.out.finish()
+
+    def publish(self) -> None:
+        self.out.publish()
 
     def commit(self) -> None:
-        self.f.close()
-        os.chmod(self.tmp, 0o666 & ~_umask())
-        os.replace(self.tmp, self.path)
+        self.out.commit()
 
     def abort(self) -> None:
-        self.f.close()
-        Path(self.tmp).unlink(missing_ok=True)
+        self.out.abort()
+
+
+# -- a folder of outputs, swapped in whole --------------------------------------------------------
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two paths (Linux ``renameat2(RENAME_EXCHANGE)``); False where unsupported."""
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+class StagedDir:
+    """The files of one output folder, written into a staging folder beside it and swapped in at
+    :meth:`commit`, so the folder holds either its old set of files or the new set, never a mix.
+
+    ``names`` are the files the program writes there; an existing folder holding anything else is
+    refused (it would be replaced), before any computation."""
+
+    def __init__(self, path, names, option: str | None = None):
+        self.path = Path(path)
+        self.option = option
+        self.target = _resolve(path)
+        self.stage: Path | None = None
+        if self.target.exists() and not self.target.is_dir():
+            raise DualSpinError(f"{path}: exists and is not a directory", option)
+        if self.target.is_dir():
+            other = sorted(set(os.listdir(self.target)) - set(names))
+            if other:
+                raise DualSpinError(f"{path}: holds files dualspin does not write there ({', '.join(other[:3])}"
+                                    f"{', ...' if len(other) > 3 else ''}); use a new or empty directory",
+                                    option)
+        try:
+            self.target.parent.mkdir(parents=True, exist_ok=True)
+            self.stage = Path(tempfile.mkdtemp(dir=self.target.parent, prefix=f".{self.target.name}.",
+                                               suffix=".tmp"))
+        except OSError as e:
+            raise _write_error(path, option, e, "cannot create") from None
+
+    def file(self, name: str) -> Path:
+        return self.stage / name
+
+    def commit(self) -> None:
+        try:
+            if self.target.is_dir():
+                shutil.copymode(self.target, self.stage)
+                if not _exchange(self.stage, self.target):
+                    old = Path(tempfile.mkdtemp(dir=self.target.parent, prefix=f".{self.target.name}.",
+                                                suffix=".old"))
+                    os.replace(self.target, old / "d")
+                    os.replace(self.stage, self.target)
+                    self.stage = old
+                shutil.rmtree(self.stage, ignore_errors=True)   # now the old set
+            else:
+                os.chmod(self.stage, 0o777 & ~_umask())
+                os.replace(self.stage, self.target)
+            self.stage = None
+        except OSError as e:
+            self.abort()
+            raise _write_error(self.path, self.option, e) from None
+
+    def abort(self) -> None:
+        if self.stage is not None:
+            shutil.rmtree(self.stage, ignore_errors=True)
+            self.stage = None

@@ -18,6 +18,7 @@ _DISPLAY = {
     "frequency": (1.0, "Hz"),
     "inertia": (1 / SLUG_FT2, "slug ft$^2$"),
     "time": (1.0, "s"),
+    "delay": (1.0, "s"),
     "gain": (math.pi / 180 / 1.3558179483314004, "ft lbf/deg"),
     "dimensionless": (1.0, ""),
 }
@@ -96,19 +97,28 @@ def sweep_figure(result, y: str | None = None, title: str | None = None, extra=(
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     if title:
-        ax.set_title(title, fontsize=10)
+        _set_title(ax, title, fontsize=10)
     return fig
 
 
-def save(fig, path, commit: bool = True):
+def save(fig, path, commit: bool = True, option: str | None = None):
     """Save a figure atomically (format from the extension, see :func:`dualspin.output.save_figure`)
-    and close it; returns the part path when ``commit`` is False."""
+    and close it; returns the uncommitted :class:`dualspin.output.OutputFile` when ``commit`` is False."""
     from .output import save_figure
 
     try:
-        return save_figure(fig, path, commit)
+        return save_figure(fig, path, commit, option)
     finally:
         plt.close(fig)
+
+
+# text drawn as given: no mathtext ($...$), no LaTeX, whatever the user's matplotlibrc says
+_PLAIN = {"parse_math": False, "usetex": False}
+
+
+def _set_title(ax, title: str, **kw) -> None:
+    """A title that may carry user text (a design's name): drawn literally, never parsed as mathtext."""
+    ax.set_title(title, **kw, **_PLAIN)
 
 
 def transient_figure(sim, title: str | None = None, analysis=None):
@@ -163,7 +173,7 @@ def transient_figure(sim, title: str | None = None, analysis=None):
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     if title:
-        axes[0].set_title(title, fontsize=10)
+        _set_title(axes[0], title, fontsize=10)
     return fig
 
 

@@ -27,7 +27,7 @@ from .results import evaluate_batch, stability_columns
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
-from .units import cli_quantity
+from .units import cli_quantity, shorten
 
 CHUNK = 1 << 16
 
@@ -45,6 +45,7 @@ class Axis:
         return self.values.size
 
 
+MAX_AXIS_POINTS = 10**8      # most points of one --vary axis (its values are built up front)
 _VARY = re.compile(r"^\s*([^=\s]+)\s*=\s*([^:]+):([^:]+):([^:]+?)(?::(lin|log))?\s*$")
 
 
@@ -52,7 +53,7 @@ def parse_vary(design: Design, text: str) -> Axis:
     """Parse ``KEY=START:STOP:N[:log]`` (START/STOP with units) into an :class:`Axis`."""
     m = _VARY.match(text)
     if not m:
-        raise ConfigError(f"--vary {text!r}: expected KEY=START:STOP:N (e.g. vehicle.spin_rate=20rpm:120rpm:101)",
+        raise ConfigError(f"--vary {shorten(text)}: expected KEY=START:STOP:N (e.g. vehicle.spin_rate=20rpm:120rpm:101)",
                           "--vary")
     key, a, b, n, spacing = m.groups()
     kind = parameter_kind(design, key)
@@ -60,12 +61,15 @@ def parse_vary(design: Design, text: str) -> Axis:
     try:
         n = int(n)
     except ValueError:
-        raise ConfigError(f"--vary {text!r}: N must be an integer, got {n!r}", key) from None
+        raise ConfigError(f"--vary {shorten(text)}: N must be an integer, got {n!r}", key) from None
     if n < 2:
-        raise ConfigError(f"--vary {text!r}: N must be at least 2, got {n}", key)
+        raise ConfigError(f"--vary {shorten(text)}: N must be at least 2, got {n}", key)
+    if n > MAX_AXIS_POINTS:
+        raise ConfigError(f"--vary {shorten(text)}: N must be at most {MAX_AXIS_POINTS} points per axis, "
+                          f"got {n}", key)
     if spacing == "log":
         if lo <= 0 or hi <= 0:
-            raise ConfigError(f"--vary {text!r}: log spacing needs positive START and STOP", key)
+            raise ConfigError(f"--vary {shorten(text)}: log spacing needs positive START and STOP", key)
         vals = np.geomspace(lo, hi, n)
     else:
         vals = np.linspace(lo, hi, n)

@@ -251,6 +251,9 @@ class DualSpinVehicle:
         for i, m in enumerate(self.flex_modes):
             if not isinstance(m, FlexMode):
                 raise ModelError(f"expected a FlexMode, got {type(m).__name__}", f"flex_modes.{i}")
+        if self.passive is not None and not self.has_nutation:
+            raise ModelError("a single-axis body has no nutation for passive damping to act on; [passive] "
+                             "needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, spin_rate)", "passive")
         if self.damper is not None:
             if not self.has_nutation:
                 raise ModelError("a nutation damper needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, "
