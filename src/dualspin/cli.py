@@ -45,29 +45,26 @@ def _client(args):
         close(client)
 
 
-def _positive_int(name):
-    def conv(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {v}")
-        return v
-    return conv
-
-
-def _seed(name):
-    """argparse type: a random seed, an integer from 0 to 2**64 - 1 (numpy refuses negative seeds)."""
+def _int_in(name, lo: int, hi: int | None = None, what: str | None = None):
+    """argparse type: an integer in [lo, hi) (hi None: no upper bound); ``what`` names the range."""
     def conv(text):
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text[:40]!r}") from None
-        if not 0 <= v < 2**64:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer from 0 to 2**64 - 1, got {text[:40]}")
+        if v < lo or (hi is not None and v >= hi):
+            raise argparse.ArgumentTypeError(f"{name} must be {what or f'at least {lo}'}, got {text[:40]}")
         return v
     return conv
+
+
+def _positive_int(name):
+    return _int_in(name, 1)
+
+
+def _seed(name):
+    """A random seed: an integer from 0 to 2**64 - 1 (numpy refuses negative seeds)."""
+    return _int_in(name, 0, 2**64, "an integer from 0 to 2**64 - 1")
 
 
 def _finite_float(name):
