@@ -392,7 +392,7 @@ def test_tune_before_objective_is_the_analyzed_damping(name):
 
 
 def test_tune_before_margins_are_the_analyzed_margins():
-    """tune's "before" loop metrics, by design.md's definitions, against analyze's ``loop``:
+    """tune's "before" loop metrics, by the definitions of docs/reference.md, against analyze's ``loop``:
     ``gain_margin_up/down`` = ``gain_margin_up_db/down_db``, ``gain_margin`` = the smaller of the two,
     ``phase_margin`` = the smallest |phase margin| over ``phase_margins_deg``, ``crossover`` =
     ``crossover_rad_s`` (over every vehicle)."""
@@ -503,7 +503,7 @@ def test_linear_simulation_fits_the_exact_net_nutation_root(name, capsys, toml_f
         f"fitted tau {sd['tau_fit_s']:.6g} +- {sigma:.2g} s vs exact net {tau:.6g} s "
         f"({err / sigma if sigma else math.inf:.1f} sigma, {err / abs(tau):.1%}); "
         f"fit warning: {sd['nutation_fit'].get('warning')}")
-    # design.md: ``reference`` is the exact root of the model simulated, i.e. analyze's
+    # docs/reference.md: ``reference`` is the exact root of the model simulated, i.e. analyze's
     assert sd["reference"]["tau_s"] == pytest.approx(tau, rel=REL)
     cli = cli_json(capsys, "simulate", toml_file(name), "--model", "linear", "--duration", repr(duration), "--json")
     assert cli["tau_fit_s"] == pytest.approx(sd["tau_fit_s"], rel=REL)
@@ -540,7 +540,7 @@ def test_damper_vehicle_every_command_agrees(name, capsys, toml_file):
 
 @pytest.mark.parametrize("name", DAMPER_NAMES)
 def test_damper_enters_the_net_nutation_root(name):
-    """design.md: dampers enter the linear analysis as degrees of freedom, so the net nutation
+    """docs/reference.md: dampers enter the linear analysis as degrees of freedom, so the net nutation
     root of a vehicle with a damper differs from the same vehicle's without it, the closed loop has
     the damper's two extra states, and ``nutation.energy_sink`` is reported."""
     _, a, ad = library(name)

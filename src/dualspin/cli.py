@@ -1,4 +1,4 @@
-"""Command line: a thin layer over the library (contract in ``design.md``).
+"""Command line: a thin layer over the library (contract in ``docs/reference.md``).
 
 Bad input exits with status 2 and one line on stderr naming the key; no traceback.
 """
@@ -476,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "exact closed-loop roots, loop margins.")
     a.add_argument("config", metavar="CONFIG",
                    help="TOML configuration (or a packaged example name, e.g. paper_despin)")
-    a.add_argument("--json", action="store_true", help="print the JSON object of design.md")
+    a.add_argument("--json", action="store_true", help="print the JSON object (docs/reference.md)")
     a.set_defaults(func=cmd_analyze)
 
     r = sub.add_parser("reproduce", help="the paper's examples: table of paper vs computed",

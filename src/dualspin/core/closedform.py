@@ -63,7 +63,7 @@ def tau_published(coupling, omega, A, phi):
 
 
 def tau_corrected(coupling, omega, A, phi):
-    """The corrected first-order time constant (paper-notes, from Eq. 11):
+    """The corrected first-order time constant (docs/theory.md, from Eq. 11):
 
         tau_1 = -2 (1 - r)^{1/2} M(A-bar, phi) / (r omega_n) = -2 M / (r |s_o|)
 
@@ -161,8 +161,9 @@ def damping_ratio(tau, omega):
 def frozen_loop_root(coupling, omega, H):
     """Exact root of Eq. (11) if H is held fixed: s = j omega sqrt((1 + H) / (1 + H - r)).
 
-    Iterating s <- frozen_loop_root(r, omega, H(s)) from s_o converges to the
-    exact closed-loop root when H is smooth near s_o (paper-notes).
+    Eq. (11) reads s^2 (1 - r/(1 + H)) + omega^2 = 0; with H constant it is a quadratic in s.
+    Iterating s <- frozen_loop_root(r, omega, H(s)) from s_o converges to the exact closed-loop
+    root when H is smooth near s_o (a fixed-point check of the exact solver).
     """
     H = np.asarray(H, complex)
     return 1j * np.asarray(omega, float) * np.sqrt((1.0 + H) / (1.0 + H - np.asarray(coupling, float)))
