@@ -88,16 +88,12 @@ class ModeRoot:
     @property
     def tau(self) -> float:
         """-1/Re(root); inf for an undamped root."""
-        return _tau(self.root)
+        return solve.tau_of_root(self.root)
 
     @property
     def damping_ratio(self) -> float:
         """-Re(root)/|root|."""
-        return -self.root.real / abs(self.root)
-
-
-def _tau(s: complex) -> float:
-    return float(solve.tau_of_root(s))
+        return solve.damping_ratio_of_root(self.root)
 
 
 @dataclass(frozen=True)
@@ -289,9 +285,13 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
     c = as_controller(controller)
     v = vehicle
     b = one_point(v, c)
-    cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=True)
+    eig_loop = solve.closed_loop_eigenvalues(b, passive=False)
+    eig = solve.closed_loop_eigenvalues(b, passive=True) if b.has_passive else eig_loop
+    cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=(eig_loop, eig))
     slopes = gain_slopes(b)
     names = [r.name for r in loop]
+    passive = " and ".join(x for x, on in (("passive damping", v.passive is not None),
+                                           ("damper", v.damper is not None)) if on) or "passive damping"
     results = []
     for k, nm in enumerate(names):
         d = row(cols, nm)
@@ -312,14 +312,11 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
                         d["root_frequency_rad_s"], complex(d["gain"] * np.exp(1j * math.radians(d["phase_deg"]))),
                         d["tau_published_s"] if is_nut else d["tau_dcs_published_s"],
                         d["tau_closed_form_s"] if is_nut else d["tau_dcs_closed_form_s"])
-        passive = " and ".join(x for x, on in (("passive damping", v.passive is not None),
-                                               ("damper", v.damper is not None)) if on) or "passive damping"
         vd = verdict(d, "r" if is_nut else "rho", slopes[k], passive_name=passive)
         results.append((NutationResult if is_nut else FlexModeResult)(nm, d, vd, cf, lr, nr))
     nut = results[0] if v.has_nutation else None
     flex = results[1:] if v.has_nutation else results
-    eig = solve.closed_loop_eigenvalues(b, passive=True)[0]
-    lp = LoopResult(eig, rigid_loop_margins(v.Izz_payload, c))
+    lp = LoopResult(eig[0], rigid_loop_margins(v.Izz_payload, c))
     sampled = None
     if c.sampling is not None:
         from .sampled import analyze_sampled

@@ -124,10 +124,11 @@ def reproduce() -> Reproduction:
     from . import sweep as sw
     from .simulate import SimOptions, simulate
 
-    rows, figs = [], {}
+    rows, figs, analyses = [], {}, {}
     d = load_example("paper_despin")
-    nd = analyze(d.vehicle, d.controller, d.name).nutation.to_dict()
-    sim7 = simulate(d, SimOptions(model="linear", duration=900.0, nutation_rate=0.005))
+    analyses["paper_despin"] = a = analyze(d.vehicle, d.controller, d.name)
+    nd = a.nutation.to_dict()
+    sim7 = simulate(d, SimOptions(model="linear", duration=900.0, nutation_rate=0.005), analysis=a)
     figs["fig7"] = sim7
     rows.append(Row("Ex. 1 tau_dcs, 70 rpm, Ixz^P = 30 slug ft^2 (Figs. 6, 7)", "paper_despin", "s", 134.0,
                     nd["tau_published_s"], nd["tau_closed_form_s"], nd["tau_exact_s"],
@@ -140,7 +141,8 @@ def reproduce() -> Reproduction:
     for name, paper, label in (("paper_pointing_no_notch", -0.002, "no notch"),
                                ("paper_pointing", 0.0055, "with notch")):
         d = load_example(name)
-        f = analyze(d.vehicle, d.controller, d.name).flex_modes[0].to_dict()
+        analyses[name] = a = analyze(d.vehicle, d.controller, d.name)
+        f = a.flex_modes[0].to_dict()
         rows.append(Row(f"Ex. 2 modal damping, {label}, zeta_s = 0", name, "%", paper,
                         f["damping_ratio_published"], f["damping_ratio_closed_form"],
                         f["damping_ratio_exact"],
@@ -156,23 +158,25 @@ def reproduce() -> Reproduction:
     d = load_example("paper_pointing")
     for delta2, paper, label in ((4.55, 0.012, "coupled, delta_f^2 = 4.55"), (0.0, 0.005, "uncoupled, delta_f^2 = 0")):
         dz = _with(d, flex_modes__0__zeta=0.005, flex_modes__0__effective_inertia=f"{delta2} slug*ft**2")
-        f = analyze(dz.vehicle, dz.controller, dz.name).flex_modes[0].to_dict()
-        sim = simulate(dz, SimOptions(model="linear", duration=8.0))
+        a = analyze(dz.vehicle, dz.controller, dz.name)
+        f = a.flex_modes[0].to_dict()
+        sim = simulate(dz, SimOptions(model="linear", duration=8.0), analysis=a)
         figs[f"fig10_{'coupled' if delta2 else 'uncoupled'}"] = sim
         note = ("zeta_s = 0.5 %; the paper's analog simulation showed 1.2 %, the linear model gives about 1.0 %: "
                 "reported, not fitted" if delta2 else "zeta_s = 0.5 %: without coupling the loop cannot add damping")
         rows.append(Row(f"Ex. 2 modal damping, {label} (Fig. 10)", "paper_pointing", "%", paper,
                         f["damping_ratio_published"], f["damping_ratio_closed_form"], f["damping_ratio_exact"],
                         note, simulated=sim.flex_fits[0].damping_ratio if sim.flex_fits[0] else math.nan))
-    figs["fig3"] = fig3_data(rows)
+    figs["fig3"] = fig3_data(analyses)
     return Reproduction(rows, figs)
 
 
 FIG3_PHASES = (190.0, 220.0, 250.0, 270.0, 300.0, 330.0, 90.0, 160.0)
 
 
-def fig3_data(rows=None) -> dict:
-    """M(A-bar, phi) curves against A-bar for several phases (Fig. 3) and the examples' operating points."""
+def fig3_data(analyses: dict | None = None) -> dict:
+    """M(A-bar, phi) curves against A-bar for several phases (Fig. 3) and the examples' operating points
+    (from ``analyses``, example name -> :class:`~dualspin.analysis.Analysis`, where given)."""
     from .core import closedform as ix
 
     a = np.logspace(-2, 2, 400)
@@ -180,8 +184,10 @@ def fig3_data(rows=None) -> dict:
     points = []
     for name, label in (("paper_despin", "Ex. 1 nutation"), ("paper_pointing", "Ex. 2 mode, notch"),
                         ("paper_pointing_no_notch", "Ex. 2 mode, no notch")):
-        d = load_example(name)
-        an = analyze(d.vehicle, d.controller)
+        an = (analyses or {}).get(name)
+        if an is None:
+            d = load_example(name)
+            an = analyze(d.vehicle, d.controller)
         cf = (an.nutation or an.flex_modes[0]).closed_form
         points.append((label, cf.gain_bar, math.degrees(cf.phase), cf.M))
     return {"curves": curves, "points": points}

@@ -35,7 +35,6 @@ from .core import closedform as ix
 from .core.solve import (
     METHOD_NAMES,
     closed_forms,
-    closed_loop_eigenvalues,
     damping_ratio_of_root,
     exact_roots,
     open_loop_roots,
@@ -224,12 +223,13 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
 
 # --- evaluating a batch ---------------------------------------------------------------------------
 
-def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues: bool = False, net_only: bool = False):
+def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, net_only: bool = False):
     """The results table of the batch ``b``: closed forms, and with ``exact`` the exact loop-only,
     net and loop-open roots. Returns ``(columns, roots)`` with ``roots`` = (loop, net) lists of
     :class:`~dualspin.core.solve.RootArrays` (None without ``exact``; net is None without passive
-    damping). ``eigenvalues`` also reports each root's separation from the other closed-loop roots
-    (an eigenvalue problem per point: for single designs). ``net_only`` solves the net roots alone
+    damping). ``eigenvalues``: the (loop-only, net) closed-loop eigenvalues of the batch
+    (:func:`~dualspin.core.solve.closed_loop_eigenvalues`, an eigenvalue problem per point: for single
+    designs); with them each root's separation from the other closed-loop roots is reported. ``net_only`` solves the net roots alone
     (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work)."""
     modes = closed_forms(b)
     if not exact:
@@ -237,9 +237,9 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues: bool 
     if net_only:
         net = exact_roots(b, modes, passive=True)
         return mode_table(modes, None, net), (None, net)
-    eig = (lambda passive: closed_loop_eigenvalues(b, passive)) if eigenvalues else (lambda passive: None)
-    loop = exact_roots(b, modes, passive=False, eigenvalues=eig(False))
-    net = exact_roots(b, modes, passive=True, eigenvalues=eig(True)) if b.has_passive else None
+    eig_loop, eig_net = eigenvalues if eigenvalues is not None else (None, None)
+    loop = exact_roots(b, modes, passive=False, eigenvalues=eig_loop)
+    net = exact_roots(b, modes, passive=True, eigenvalues=eig_net) if b.has_passive else None
     opened = open_loop_roots(b, modes, passive=True)
     e24 = exact_roots(b, modes, model="eq24") if eq24 else None
     return mode_table(modes, loop, net, opened, e24), (loop, net)

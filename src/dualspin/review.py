@@ -68,7 +68,7 @@ def build_review(design: Design, progress=None, simulate_model: str = "linear",
                                                        np.linspace(0.3 * m.frequency, 4 * m.frequency, 221))],
                                       exact=True)
     step()
-    sim = simulate(design, SimOptions(model=simulate_model))
+    sim = simulate(design, SimOptions(model=simulate_model), analysis=a)
     step()
     verdicts = []
     if ad["nutation"]:
