@@ -33,7 +33,7 @@ import numpy as np
 
 from .core.controller import PADE_ORDER, stage_coefficients
 from .errors import ControllerError
-from .vehicle import Check, _at, raise_first
+from .vehicle import Check, raise_first, value_at
 
 # type -> {key: kind}, the parameter kinds used by config parsing
 STAGE_KEYS: dict[str, dict[str, str]] = {
@@ -60,9 +60,9 @@ def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
         x = np.asarray(params[k], float)
         if kind == "dimensionless" or stype == "delay":
             out.append(Check(f"{key}.{k}", (x >= 0) & np.isfinite(x), lambda i, x=x, k=k: (
-                f"{'damping ratio' if k.startswith('zeta') else 'delay'} must be >= 0, got {_at(x, i)!r}")))
+                f"{'damping ratio' if k.startswith('zeta') else 'delay'} must be >= 0, got {value_at(x, i)!r}")))
         else:
-            out.append(Check(f"{key}.{k}", (x > 0) & np.isfinite(x), lambda i, x=x: f"must be positive, got {_at(x, i)!r}"))
+            out.append(Check(f"{key}.{k}", (x > 0) & np.isfinite(x), lambda i, x=x: f"must be positive, got {value_at(x, i)!r}"))
     return out
 
 
@@ -70,7 +70,7 @@ def gain_check(gain) -> Check:
     """The loop gain must be non-zero and finite."""
     g = np.asarray(gain, float)
     return Check("controller.gain", (g != 0) & np.isfinite(g),
-                 lambda i: f"gain must be non-zero and finite, got {_at(g, i)!r}")
+                 lambda i: f"gain must be non-zero and finite, got {value_at(g, i)!r}")
 
 
 def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.ndarray, np.ndarray]:

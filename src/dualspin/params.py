@@ -20,7 +20,7 @@ from .core.controller import poly_mul, stage_coefficients
 from .core.plant import PlantParams
 from .errors import ConfigError
 from .plant import plant_params
-from .vehicle import damper_checks, mode_checks, passive_checks, vehicle_checks
+from .vehicle import Check, damper_checks, mode_checks, passive_checks, value_at, vehicle_checks
 
 
 def one_point(vehicle, controller) -> Batch:
@@ -101,16 +101,9 @@ class _Checks:
         self.failed: dict[str, int] = {}
 
     def __call__(self, mask, key, values, what):
-        mask = np.broadcast_to(mask, self.valid.shape)
-        bad = ~mask
-        if not np.any(bad):
-            return
-        if self.collect:
-            self._reject(key, mask)
-            return
-        i = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
-        v = np.broadcast_to(values, mask.shape)[i]
-        raise ConfigError(f"{what} at {int(bad.sum())} of {bad.size} points (first: {v:.6g} SI)", key)
+        """An ad hoc condition: ``what`` at the failing points, quoting the value of ``values`` there."""
+        vals = np.broadcast_to(values, self.valid.shape)
+        self.apply([Check(key, mask, lambda i: f"{what} (value {value_at(vals, i):.6g} SI)")])
 
     def _reject(self, key, mask) -> None:
         """Mark the failing points invalid; each point is counted once, under the first key it fails."""

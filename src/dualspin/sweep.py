@@ -144,11 +144,8 @@ def check_corners(design: Design, axes: list[Axis]) -> None:
     try:
         make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
     except ConfigError as e:
-        msg = e.message
-        if " points (first: " in msg:                     # an ad hoc check: "what at k of N points (first: v SI)"
-            bad = msg.split("(first: ")[-1].rstrip(")")
-            msg = f"{msg.split(' at ')[0]} at a corner of the grid ({bad})"
-        elif msg.endswith(" points)") and " (at " in msg:  # a model check: "message (at k of N points)"
+        msg = e.message                                   # "message (at k of N points)"
+        if msg.endswith(" points)") and " (at " in msg:
             msg = msg.rsplit(" (at ", 1)[0] + " at a corner of the grid"
         raise ConfigError(msg, e.key) from None
 

@@ -34,7 +34,8 @@ class Check:
     message: Callable[[int], str]
 
 
-def _at(x, i):
+def value_at(x, i):
+    """Element ``i`` of the flattened array ``x`` (its only element for a scalar), for messages."""
     x = np.asarray(x, float)
     return float(x.reshape(-1)[i]) if x.size > 1 else float(x.reshape(-1)[0]) if x.size else math.nan
 
@@ -42,7 +43,7 @@ def _at(x, i):
 def _positive_check(key: str, x, what: str) -> Check:
     with np.errstate(invalid="ignore"):
         ok = (np.asarray(x, float) > 0) & np.isfinite(x)
-    return Check(key, ok, lambda i: f"{what} must be positive and finite, got {_at(x, i)!r}")
+    return Check(key, ok, lambda i: f"{what} must be positive and finite, got {value_at(x, i)!r}")
 
 
 def mode_checks(prefix: str, frequency, effective_inertia, zeta) -> list[Check]:
@@ -50,15 +51,15 @@ def mode_checks(prefix: str, frequency, effective_inertia, zeta) -> list[Check]:
     d2, z = np.asarray(effective_inertia, float), np.asarray(zeta, float)
     return [_positive_check(f"{prefix}frequency", frequency, "mode frequency"),
             Check(f"{prefix}effective_inertia", (d2 >= 0) & np.isfinite(d2),
-                  lambda i: f"effective inertia delta_f^2 must be >= 0, got {_at(d2, i)!r}"),
+                  lambda i: f"effective inertia delta_f^2 must be >= 0, got {value_at(d2, i)!r}"),
             Check(f"{prefix}zeta", (z >= 0) & (z < 1),
-                  lambda i: f"structural damping ratio must be in [0, 1), got {_at(z, i)!r}")]
+                  lambda i: f"structural damping ratio must be in [0, 1), got {value_at(z, i)!r}")]
 
 
 def passive_checks(key: str, time_constant) -> list[Check]:
     """Validity of the passive time constant (non-zero, finite; negative for a dedamper)."""
     t = np.asarray(time_constant, float)
-    return [Check(key, (t != 0) & np.isfinite(t), lambda i: f"must be non-zero and finite, got {_at(t, i)!r} s")]
+    return [Check(key, (t != 0) & np.isfinite(t), lambda i: f"must be non-zero and finite, got {value_at(t, i)!r} s")]
 
 
 def vehicle_checks(Izz_payload, nutation: bool, Ixx=None, Iyy=None, Izz_rotor=None, Ixz_payload=0.0,
@@ -90,19 +91,19 @@ def vehicle_checks(Izz_payload, nutation: bool, Ixx=None, Iyy=None, Izz_rotor=No
         with np.errstate(invalid="ignore"):
             tri = (X + Y >= Izt) & (X + Izt >= Y) & (Y + Izt >= X)
         out.append(Check("vehicle.Ixx", tri, lambda i: (
-            f"Ixx = {_fmt_inertia(_at(X, i))}, Iyy = {_fmt_inertia(_at(Y, i))} and the spin-axis total "
-            f"Izz_payload + Izz_rotor = {_fmt_inertia(_at(Izt, i))} violate the triangle inequality (each principal "
+            f"Ixx = {_fmt_inertia(value_at(X, i))}, Iyy = {_fmt_inertia(value_at(Y, i))} and the spin-axis total "
+            f"Izz_payload + Izz_rotor = {_fmt_inertia(value_at(Izt, i))} violate the triangle inequality (each principal "
             "inertia of a rigid body is at most the sum of the other two): not a physical vehicle")))
         out.append(Check("vehicle.Ixz_payload", r < 1, lambda i: (
-            f"Ixz_payload = {_fmt_inertia(_at(Ixz_payload, i))} makes r = Ixz^2/(Izz_payload Ixx) = "
-            f"{_at(r, i):.4g} >= 1: the inertia matrix is not positive definite")))
+            f"Ixz_payload = {_fmt_inertia(value_at(Ixz_payload, i))} makes r = Ixz^2/(Izz_payload Ixx) = "
+            f"{value_at(r, i):.4g} >= 1: the inertia matrix is not positive definite")))
     if len(delta2):
         d2 = [np.asarray(x, float) for x in delta2]
         with np.errstate(all="ignore"):
             total = r + sum(d2) / Izz
         big = int(np.argmax([np.max(x) for x in d2]))
         out.append(Check(f"flex_modes.{big}.effective_inertia", total < 1, lambda i: (
-            f"r + sum(delta_f^2/Izz_payload) = {_at(total, i):.4g} >= 1: the payload mass matrix is not "
+            f"r + sum(delta_f^2/Izz_payload) = {value_at(total, i):.4g} >= 1: the payload mass matrix is not "
             "positive definite (modal effective inertias exceed the payload inertia)")))
     return out
 
@@ -112,7 +113,7 @@ def damper_checks(prefix: str, mass, stiffness, damping) -> list[Check]:
     c = np.asarray(damping, float)
     return [_positive_check(f"{prefix}mass", mass, "damper mass"),
             _positive_check(f"{prefix}stiffness", stiffness, "damper stiffness"),
-            Check(f"{prefix}damping", (c >= 0) & np.isfinite(c), lambda i: f"must be >= 0, got {_at(c, i)!r}")]
+            Check(f"{prefix}damping", (c >= 0) & np.isfinite(c), lambda i: f"must be >= 0, got {value_at(c, i)!r}")]
 
 
 def raise_first(checks: list[Check], error=ModelError) -> None:
