@@ -260,8 +260,54 @@ def test_empty_csv_path(tmp_path, capsys, argv, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_vary_axis_beyond_limit_is_refused_up_front(tmp_path):
-    rc, err = run_subprocess(["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:1000000000",
-                              "--csv", str(tmp_path / "x.csv")], tmp_path)
-    assert_one_line_error(rc, err, "vehicle.spin_rate", "at most 100000000 points per axis")
-    assert not (tmp_path / "x.csv").exists()
+def _peak_rss_while_running(argv, cwd, seconds):
+    """Run ``dualspin argv`` for ``seconds`` (or until it ends), then SIGTERM it; returns
+    (peak resident set size in bytes from the kernel's VmHWM, return code, stderr)."""
+    import signal
+    import time
+    p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", *argv], cwd=cwd, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    peak = 0
+    try:
+        t0 = time.monotonic()
+        while p.poll() is None and time.monotonic() - t0 < seconds:
+            with open(f"/proc/{p.pid}/status") as f:
+                for line in f:
+                    if line.startswith("VmHWM:"):
+                        peak = max(peak, int(line.split()[1]) * 1024)
+            time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return peak, p.returncode, err
+
+
+GB = 1 << 30
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
+def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
+    """A 10^9-point axis is generated chunk by chunk (it used to be built whole: over 4 GB in 12 s):
+    15 s into the run, writing CSV as it goes, the peak RSS is under 1 GB; SIGTERM leaves nothing."""
+    out = tmp_path / "big.csv"
+    peak, rc, err = _peak_rss_while_running(["sweep", "paper_despin", "--vary",
+                                             "vehicle.spin_rate=20rpm:120rpm:1000000000", "--csv", str(out)],
+                                            tmp_path, 15.0)
+    assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
+    assert 0 < peak < GB, peak
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
+def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
+    """10^8 samples (and 10^12) are drawn chunk by chunk and summarised as they come (percentiles by
+    a sketch beyond 10^6): the peak RSS 15 s in is under 1 GB (it used to build every task up front
+    and keep every sample)."""
+    for samples in ("100000000", "1000000000000"):
+        peak, rc, err = _peak_rss_while_running(["montecarlo", "paper_despin", "--samples", samples,
+                                                 "--closed-form", "--disperse",
+                                                 "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], tmp_path, 15.0)
+        assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
+        assert 0 < peak < GB, peak

@@ -23,6 +23,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import dualspin.analysis
@@ -330,6 +331,44 @@ def test_signal_during_start_up_is_one_line(tmp_path, entry, sig, status):
         pytest.skip("the command finished before the signal")
     assert "Traceback" not in stderr
     assert (p.returncode, stderr) == (status, "dualspin: interrupted\n")
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["INT", "TERM"])
+def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path, sig, status):
+    """The nonlinear integrator is compiled and cannot see a signal; it runs in segments of about
+    0.2 s, so Ctrl-C stops a run of minutes at once, with one line (it used to run on for 21 s and
+    end in ``SystemError: CPUDispatcher(...)``)."""
+    p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", "--model",
+                          "nonlinear", "--duration", "1000000", "--json"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(8.0)               # start-up, the cached compilation, and well into the integration
+        assert p.poll() is None, p.communicate()
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        stdout, stderr = p.communicate(timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert (p.returncode, stderr, stdout) == (status, "dualspin: interrupted\n", "")
+    assert took < 1.5
+
+
+def test_integrator_segments_take_the_steps_of_one_call():
+    from dualspin.core import nonlinear as nl
+    from dualspin.simulate import SimOptions, _nonlinear
+    from dualspin.params import one_point
+    import dualspin
+
+    d = dualspin.load_example("paper_despin")
+    t = np.linspace(0.0, 60.0, 601)
+    proto = _nonlinear(d, one_point(d.vehicle, d.controller), t[:2], SimOptions())
+    P, y0 = proto.params, proto.state0
+    one, n1, ok1, _ = nl.integrate(y0, t, P, 1e-10, 1e-12, 0.025, 10**7)
+    seg, n2, ok2 = nl.integrate_segments(y0, t, P, 1e-10, 1e-12, 0.025, 10**7, seconds=1e-5)
+    assert ok1 and ok2 and n1 == n2
+    assert np.array_equal(one, seg)
 
 
 def test_main_restores_the_signal_handlers():

@@ -243,6 +243,20 @@ def _mode_root(r, i=0) -> ModeRoot:
     return ModeRoot(r.name, complex(r.root[i]), solve.METHOD_NAMES[int(r.method[i])], sep, mism)
 
 
+def _repeated(cols: dict, names: list[str], name: str, roots) -> dict | None:
+    """The ``repeated`` object of a flexible mode in a group of repeated modes (None when it is not):
+    the group's modes, the member that carries the coupling, its rho and every member's net root."""
+    lead = int(cols[f"{name}.repeated_group"][0])
+    flex = [n for n in names if n != "nutation"]
+    members = [n for n in flex if int(cols[f"{n}.repeated_group"][0]) == lead]
+    if len(members) < 2:
+        return None
+    by_name = {r.name: complex(r.root[0]) for r in roots}
+    return {"modes": members, "coupled_member": f"flex_modes.{lead}",
+            "rho_total": float(cols[f"flex_modes.{lead}.rho"][0]),
+            "net_roots": [{"re": by_name[n].real, "im": by_name[n].imag} for n in members]}
+
+
 def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
     """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain (central difference
     on the one solver, the loop gain scaled by 1 -+ ``step``)."""
@@ -313,6 +327,13 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
                         d["tau_published_s"] if is_nut else d["tau_dcs_published_s"],
                         d["tau_closed_form_s"] if is_nut else d["tau_dcs_closed_form_s"])
         vd = verdict(d, "r" if is_nut else "rho", slopes[k], passive_name=passive)
+        if not is_nut:
+            d["repeated"] = _repeated(cols, names, nm, net if net is not None else loop)
+            if d["repeated"]:
+                others = [x for x in d["repeated"]["modes"] if x != nm]
+                vd["advice"].append(f"repeated mode: one uncoupled root with {', '.join(others)}; the group is "
+                                    f"rotated so that {d['repeated']['coupled_member']} carries its whole coupling "
+                                    "and the others are uncoupled (their closed-loop root is the open-loop root)")
         results.append((NutationResult if is_nut else FlexModeResult)(nm, d, vd, cf, lr, nr))
     nut = results[0] if v.has_nutation else None
     flex = results[1:] if v.has_nutation else results
@@ -335,7 +356,7 @@ def mode_roots(vehicle: DualSpinVehicle, controller, model: str = "coupled", pas
     """Exact closed-loop root of every mode (nutation first, then each flexible mode) of one design:
     the N = 1 case of :func:`dualspin.core.solve.exact_roots`. ``model`` is ``"coupled"`` (the
     state-space plant) or ``"eq24"`` (the paper's product of dipoles)."""
-    b = one_point(vehicle, as_controller(controller))
+    b, _ = solve.repeated_modes(one_point(vehicle, as_controller(controller)))
     passive = passive and b.has_passive
     eig = solve.closed_loop_eigenvalues(b, passive) if model == "coupled" else None
     rs = exact_roots(b, passive=passive, model=model, eigenvalues=eig, force_fallback=force_continuation)

@@ -5,7 +5,7 @@
   on a logarithmic grid, with the frequencies of the nutation and flexible-mode
   roots and the rigid-loop margins.
 * :func:`root_locus`: the exact closed-loop roots of every mode as one
-  parameter moves (vectorised exact solver of :mod:`dualspin.batch`).
+  parameter moves (the vectorised exact solver of :mod:`dualspin.core.solve`).
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.solve import closed_forms
+from .core import charfn
+from .core.solve import closed_forms, repeated_modes
 from .compensators import as_controller
 from .config import Design
 from .margins import Margins, rigid_loop_margins
 from .params import design_parameters, make_batch, parameter_kind
-from .plant import plant_tf
 from .results import evaluate_batch, mode_names
 
 
@@ -46,9 +46,8 @@ def loop_response(design: Design, n: int = 4000) -> LoopResponse:
     w = np.logspace(math.log10(lo), math.log10(hi), n)
     s = 1j * w
     H = c(s) / (v.Izz_payload * s * s)
-    P = plant_tf(v, passive=False)
-    L = c(s) * np.polyval(P.num[0][0], s) / np.polyval(P.den[0][0], s)
-    b = make_batch(design, n=1)
+    b, _ = repeated_modes(make_batch(design, n=1))
+    L = charfn.loop_response(b, s)
     marks = [(m.name, float(m.s_o.imag[0]), complex(m.H[0])) for m in closed_forms(b)]
     return LoopResponse(w, H, L, marks, rigid_loop_margins(v.Izz_payload, c))
 

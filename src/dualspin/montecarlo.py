@@ -108,13 +108,99 @@ class MonteCarloResult:
     percentiles: dict
     worst: dict
     rejected: dict
+    percentile_method: str = "exact"
 
     def to_dict(self) -> dict:
         return {"samples": self.samples, "seed": self.seed, "chunk": self.chunk, "exact": self.exact,
                 "dispersions": [d.to_dict() for d in self.dispersions],
                 "p_unstable": self.p_unstable, "percentiles": self.percentiles,
+                "percentile_method": self.percentile_method,
                 "worst": self.worst, "rejected": self.rejected,
                 "truncation": "non-physical draws are redrawn (truncated distributions)"}
+
+
+class Percentiles:
+    """Streaming percentiles of one column: exact (``numpy.percentile``, linear interpolation) while at
+    most :data:`EXACT_SAMPLES` finite values have been fed, then a deterministic relative-error sketch.
+
+    The sketch is DDSketch's (Masson, Rim & Lee, "DDSketch: a fast and fully-mergeable quantile sketch
+    with relative-error guarantees", VLDB 2019): each value x goes to the bucket
+    ceil(log_gamma |x|) of its sign, gamma = (1 + a)/(1 - a), and a quantile is the bucket's
+    representative 2 gamma^i/(gamma + 1), within relative error a = :data:`SKETCH_ACCURACY` of the
+    value of the exact order statistic at the nearest-rank position q (n - 1) (zero and values below
+    1e-300 in magnitude are counted exactly). Buckets are counts, so the result does not depend on the
+    order of the chunks or on the workers, and memory is bounded by the number of buckets a range
+    needs (about 1.2e5 per decade pair at a = 1e-4, whatever the sample count).
+    """
+
+    def __init__(self):
+        self.n = 0
+        self._raw: list[np.ndarray] | None = []
+        self._pos: dict[int, int] = {}
+        self._neg: dict[int, int] = {}
+        self._zero = 0
+
+    def feed(self, v: np.ndarray) -> None:
+        v = np.asarray(v, float)
+        v = v[np.isfinite(v)]
+        self.n += v.size
+        if self._raw is not None:
+            self._raw.append(v)
+            if self.n <= EXACT_SAMPLES:
+                return
+            v = np.concatenate(self._raw)          # too many to keep: from here on, the sketch
+            self._raw = None
+        self._add(v)
+
+    def _add(self, v: np.ndarray) -> None:
+        tiny = np.abs(v) < 1e-300
+        self._zero += int(tiny.sum())
+        for store, part in ((self._pos, v[(v > 0) & ~tiny]), (self._neg, -v[(v < 0) & ~tiny])):
+            if part.size:
+                keys, counts = np.unique(np.ceil(np.log(part) / _LOG_GAMMA).astype(np.int64), return_counts=True)
+                for k, c in zip(keys.tolist(), counts.tolist()):
+                    store[k] = store.get(k, 0) + c
+
+    @property
+    def method(self) -> str:
+        return "exact" if self._raw is not None else f"sketch (relative accuracy {SKETCH_ACCURACY:g})"
+
+    def get(self, q: float) -> float | None:
+        """The ``q``-th percentile (0-100), None without a finite value."""
+        if self.n == 0:
+            return None
+        if self._raw is not None:
+            return float(np.percentile(np.concatenate(self._raw), q))
+        rank = int(round(q / 100 * (self.n - 1)))
+        neg = sorted(self._neg.items(), reverse=True)        # most negative first
+        buckets = [(k, c, -1.0) for k, c in neg] + [(0, self._zero, 0.0)] + \
+                  [(k, c, 1.0) for k, c in sorted(self._pos.items())]
+        seen = 0
+        for k, c, sign in buckets:          # bucket k of a sign holds gamma^(k-1) < |x| <= gamma^k
+            seen += c
+            if seen > rank:
+                return sign * 2 * _GAMMA ** k / (_GAMMA + 1)
+        return float("nan")  # pragma: no cover - the counts add up to n
+
+
+EXACT_SAMPLES = 10**6        # percentiles are exact up to this many samples, from a sketch beyond
+SKETCH_ACCURACY = 1e-4       # relative accuracy of the sketch's percentiles
+_GAMMA = (1 + SKETCH_ACCURACY) / (1 - SKETCH_ACCURACY)
+_LOG_GAMMA = float(np.log(_GAMMA))
+
+
+class _Worst:
+    """The :data:`N_WORST` least net-damped samples of one mode, kept across chunks."""
+
+    def __init__(self):
+        self.rows: list[tuple] = []        # (net damping, index, loop damping, {key: value})
+
+    def feed(self, offset: int, net, loop, values: dict) -> None:
+        net = np.where(np.isfinite(net), net, np.inf)
+        for i in np.argsort(net, kind="stable")[:N_WORST]:
+            self.rows.append((float(net[i]), offset + int(i), float(loop[i]),
+                              {k: float(v[i]) for k, v in values.items()}))
+        self.rows = sorted(self.rows, key=lambda r: (r[0], r[1]))[:N_WORST]
 
 
 def _metric_columns(cols: dict, exact: bool) -> list[str]:
@@ -131,35 +217,33 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact:
         raise ConfigError(f"--samples must be at least 1, got {samples}", "--samples")
     if len({d.key for d in disps}) != len(disps):
         raise ConfigError("the same key is dispersed twice", "--disperse")
-    tasks = [(design, disps, seed, i, min(chunk, samples - i * chunk), exact)
-             for i in range((samples + chunk - 1) // chunk)]
+    tasks = ((design, disps, seed, i, min(chunk, samples - i * chunk), exact)
+             for i in range((samples + chunk - 1) // chunk))             # lazily: any number of chunks
     results = ordered_map(_chunk, tasks, workers, client, progress, size=lambda t: t[4])
-    keep_vals, keep_cols, stable, rejected = {}, {}, {}, {}
-    for values, cols, rej in results:
+    kind = "exact" if exact else "closed_form"
+    pct: dict[str, Percentiles] = {}
+    counts: dict[str, list[int]] = {}        # mode -> [stable, total]
+    worst: dict[str, _Worst] = {}
+    rejected: dict[str, int] = {}
+    n = 0
+    for values, cols, rej in results:        # streamed: nothing per sample is kept beyond a chunk
         for k, v in rej.items():
             rejected[k] = rejected.get(k, 0) + v
-        for k, v in values.items():
-            keep_vals.setdefault(k, []).append(v)
         for k in _metric_columns(cols, exact):
-            keep_cols.setdefault(k, []).append(cols[k])
+            pct.setdefault(k, Percentiles()).feed(cols[k])
         for k in cols:
             if k.endswith(".stable"):
-                stable.setdefault(k[:-7], []).append(cols[k])
-    vals = {k: np.concatenate(v) for k, v in keep_vals.items()}
-    metrics = {k: np.concatenate(v) for k, v in keep_cols.items()}
-    p_unstable = {k: float(1.0 - np.concatenate(v).astype(bool).mean()) for k, v in stable.items()}
-    pct = {}
-    for k, v in metrics.items():
-        fin = v[np.isfinite(v)]
-        pct[k] = {str(p): (float(np.percentile(fin, p)) if fin.size else None) for p in PERCENTILES}
-    worst = {}
-    kind = "exact" if exact else "closed_form"
-    for mode in stable:
-        net = metrics[f"{mode}.damping_ratio_net_{kind}"]          # ranked by net damping (the verdict's)
-        loop = metrics[f"{mode}.damping_ratio_{kind}"]
-        order = np.argsort(np.where(np.isfinite(net), net, np.inf), kind="stable")[:N_WORST]
-        worst[mode] = [{"index": int(i), f"damping_ratio_net_{kind}": float(net[i]),
-                        f"damping_ratio_{kind}": float(loop[i]),
-                        **{key: float(x[i]) for key, x in vals.items()}} for i in order]
-    return MonteCarloResult(int(next(iter(metrics.values())).size) if metrics else 0, seed, exact, chunk, disps,
-                            p_unstable, pct, worst, rejected)
+                mode, st = k[:-7], np.asarray(cols[k], bool)
+                c = counts.setdefault(mode, [0, 0])
+                c[0] += int(st.sum())
+                c[1] += st.size
+                worst.setdefault(mode, _Worst()).feed(n, cols[f"{mode}.damping_ratio_net_{kind}"],
+                                                      cols[f"{mode}.damping_ratio_{kind}"], values)
+        n += len(next(iter(values.values())))
+    p_unstable = {k: float(1.0 - c[0] / c[1]) for k, c in counts.items()}
+    percentiles = {k: {str(p): q.get(p) for p in PERCENTILES} for k, q in pct.items()}
+    method = next(iter(pct.values())).method if pct else "exact"
+    worst_out = {m: [{"index": i, f"damping_ratio_net_{kind}": net, f"damping_ratio_{kind}": loop, **vals}
+                     for net, i, loop, vals in w.rows] for m, w in worst.items()}
+    return MonteCarloResult(n, seed, exact, chunk, disps, p_unstable, percentiles, worst_out, rejected,
+                            method)

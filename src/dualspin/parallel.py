@@ -9,25 +9,29 @@ there are; results come back in submission order.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import os
 from collections import deque
 
 
 def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None):
-    """Yield ``fn(*args)`` for every ``args`` in ``arglist``, in order.
+    """Yield ``fn(*args)`` for every ``args`` in ``arglist`` (any iterable, consumed as the window
+    of in-flight tasks moves on), in order.
 
     ``client``: a ``dask.distributed.Client`` to run on instead of threads.
     ``progress.update(size(args))`` is called as each result is yielded.
     """
-    arglist = list(arglist)
+    it = iter(arglist)                       # consumed lazily: a task list of any length costs nothing
+    first = list(itertools.islice(it, 2))
+    it = itertools.chain(first, it)
     if client is not None:
         submit = lambda args: client.submit(fn, *args, pure=False)  # noqa: E731
         window = 2 * max(len(client.scheduler_info().get("workers", {})), 1)
         pool = None
     else:
         workers = workers or os.cpu_count() or 1
-        if workers == 1 or len(arglist) == 1:
-            for args in arglist:
+        if workers == 1 or len(first) == 1:
+            for args in it:
                 out = fn(*args)
                 if progress:
                     progress.update(size(args) if size else 1)
@@ -38,7 +42,6 @@ def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=N
         window = 2 * workers
     try:
         pending = deque()
-        it = iter(arglist)
         for args in it:
             pending.append((args, submit(args)))
             if len(pending) >= window:

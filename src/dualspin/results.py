@@ -20,6 +20,11 @@ Per mode, side by side:
   the closed form, the exact root of the plant that includes them).
 * ``stable`` is net: the exact net root in the left half plane (the net closed
   form's sign without exact roots).
+* ``repeated_group`` (flexible modes): the index of the coupled member of the mode's group of
+  repeated modes (its own index when it is not repeated). Repeated modes (one uncoupled root)
+  are rotated first (:func:`~dualspin.core.solve.repeated_modes`): one member (the last in
+  order of frequency, then index) carries its whole coupling (``rho`` is then the group's), the others are uncoupled (``rho`` 0)
+  and keep their open-loop root.
 * ``loop_rate_per_s``: the loop's contribution to the decay rate, -(Re s_net -
   Re s_open), with s_open the mode's root with the loop open; positive means
   the loop damps the mode. The verdict's ``loop_effect`` is its sign.
@@ -38,6 +43,7 @@ from .core.solve import (
     damping_ratio_of_root,
     exact_roots,
     open_loop_roots,
+    repeated_modes,
     tau_of_root,
 )
 
@@ -230,15 +236,17 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
     (:func:`~dualspin.core.solve.closed_loop_eigenvalues`, an eigenvalue problem per point: for single
     designs); with them each root's separation from the other closed-loop roots is reported. ``net_only`` solves the net roots alone
     (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work)."""
+    b, group = repeated_modes(b)
     modes = closed_forms(b)
+    groups = {f"flex_modes.{i}.repeated_group": g for i, g in enumerate(group)}
     if not exact:
-        return mode_table(modes), None
+        return {**mode_table(modes), **groups}, None
     if net_only:
         net = exact_roots(b, modes, passive=True)
-        return mode_table(modes, None, net), (None, net)
+        return {**mode_table(modes, None, net), **groups}, (None, net)
     eig_loop, eig_net = eigenvalues if eigenvalues is not None else (None, None)
     loop = exact_roots(b, modes, passive=False, eigenvalues=eig_loop)
     net = exact_roots(b, modes, passive=True, eigenvalues=eig_net) if b.has_passive else None
     opened = open_loop_roots(b, modes, passive=True)
     e24 = exact_roots(b, modes, model="eq24") if eq24 else None
-    return mode_table(modes, loop, net, opened, e24), (loop, net)
+    return {**mode_table(modes, loop, net, opened, e24), **groups}, (loop, net)

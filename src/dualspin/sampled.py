@@ -19,6 +19,7 @@ import numpy as np
 from .compensators import Controller, Sampling
 from .core import sampled as zcore
 from .core.margins import Margins, discrete_loop_margins
+from .core.plant import rotate_repeated
 from .core.solve import damping_ratio_of_root, tau_of_root
 from .errors import ConfigError
 from .margins import loop_dict
@@ -70,7 +71,7 @@ def exact_z_roots(vehicle: DualSpinVehicle, controller: Controller, sampling: Sa
     """All closed-loop roots (s = ln z / T), each mode's root by continuation in the coupling, and the
     discrete controller (:func:`dualspin.core.sampled.z_roots`)."""
     Gd = discrete_controller(controller, sampling)
-    p = plant_params(vehicle, passive=passive)
+    p, _ = rotate_repeated(plant_params(vehicle, passive=passive))
     T = sampling.sample_time
     s_all, modes = zcore.z_roots(p, controller_arrays(Gd), T, sampling.compute_delay, zcore.uncoupled_starts(p, T))
     return s_all, modes, Gd
@@ -80,7 +81,7 @@ def sampled_closed_form(vehicle: DualSpinVehicle, controller: Controller, sampli
                         Gd: control.StateSpace | None = None) -> float:
     """First-order time constant of a mode of the sampled loop (:func:`dualspin.core.sampled.sampled_closed_form`)."""
     Gd = Gd if Gd is not None else discrete_controller(controller, sampling)
-    return zcore.sampled_closed_form(plant_params(vehicle, passive=False), controller_arrays(Gd),
+    return zcore.sampled_closed_form(rotate_repeated(plant_params(vehicle, passive=False))[0], controller_arrays(Gd),
                                      sampling.sample_time, sampling.compute_delay, mode)
 
 

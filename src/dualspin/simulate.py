@@ -576,7 +576,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
     x /= np.linalg.norm(x)
     R = np.vstack([x, np.cross(z, x), z])          # body -> inertial
     y0[L.span("quaternion")] = _quaternion(R)
-    Y, steps, ok = nl.integrate(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
+    Y, steps, ok = nl.integrate_segments(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
     notes = []
     if not ok:
         t = t[:Y.shape[0]]
@@ -618,8 +618,8 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
         xc = Ac @ xc + Bc[:, 0] * psi
         for t0, t1, held in ((t[k], t[k] + td, u_prev), (t[k] + td, t[k + 1], u)):
             if t1 > t0:
-                seg, n_, ok = nl.integrate(y, np.array([t0, t1]), P._replace(torque_held=held), opt.rtol,
-                                           opt.atol, h0, opt.max_steps)
+                seg, n_, ok, _ = nl.integrate(y, np.array([t0, t1]), P._replace(torque_held=held), opt.rtol,
+                                              opt.atol, h0, opt.max_steps)
                 total += n_
                 if not ok:
                     raise ConfigError(f"the integrator stopped at t = {t0:.4g} s", "--rtol")

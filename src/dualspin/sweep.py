@@ -32,20 +32,47 @@ from .units import cli_quantity, shorten
 CHUNK = 1 << 16
 
 
-@dataclass(frozen=True)
 class Axis:
-    """One varied key: its SI grid values (Hz for ``frequency`` keys)."""
+    """One varied key and its SI grid values (Hz for ``frequency`` keys): given explicitly
+    (``values``), or a linear / logarithmic grid of ``n`` points from ``lo`` to ``hi`` generated on
+    demand (:meth:`at`), so an axis of 10^9 points takes no memory until a chunk asks for its values."""
 
-    key: str
-    kind: str
-    values: np.ndarray
+    def __init__(self, key: str, kind: str, values=None, *, lo: float | None = None, hi: float | None = None,
+                 n: int | None = None, log: bool = False):
+        self.key, self.kind = key, kind
+        self._values = None if values is None else np.asarray(values, float)
+        self.lo, self.hi, self.log = lo, hi, log
+        self._n = self._values.size if self._values is not None else int(n)
 
     @property
     def n(self) -> int:
-        return self.values.size
+        return self._n
+
+    def at(self, idx) -> np.ndarray:
+        """The values at grid indices ``idx`` (as ``numpy.linspace`` / a geometric grid; the end points
+        exact)."""
+        idx = np.asarray(idx)
+        if self._values is not None:
+            return self._values[idx]
+        if self.log:
+            a, b = math.log(self.lo), math.log(self.hi)
+            out = np.exp(a + idx * ((b - a) / (self._n - 1)))
+        else:
+            out = self.lo + idx * ((self.hi - self.lo) / (self._n - 1))
+        out = np.where(idx == 0, self.lo, out)
+        return np.where(idx == self._n - 1, self.hi, out)
+
+    @property
+    def values(self) -> np.ndarray:
+        """Every value of the axis (built here for a generated grid: for sweeps held in memory)."""
+        return self._values if self._values is not None else self.at(np.arange(self._n))
+
+    def __repr__(self) -> str:
+        return f"Axis({self.key!r}, {self.n} points)"
 
 
-MAX_AXIS_POINTS = 10**8      # most points of one --vary axis (its values are built up front)
+MAX_AXIS_POINTS = 10**15     # most points of one --vary axis (generated lazily; the grid's flat index is int64)
+MAX_GRID_POINTS = 2**62
 _VARY = re.compile(r"^\s*([^=\s]+)\s*=\s*([^:]+):([^:]+):([^:]+?)(?::(lin|log))?\s*$")
 
 
@@ -67,13 +94,9 @@ def parse_vary(design: Design, text: str) -> Axis:
     if n > MAX_AXIS_POINTS:
         raise ConfigError(f"--vary {shorten(text)}: N must be at most {MAX_AXIS_POINTS} points per axis, "
                           f"got {n}", key)
-    if spacing == "log":
-        if lo <= 0 or hi <= 0:
-            raise ConfigError(f"--vary {shorten(text)}: log spacing needs positive START and STOP", key)
-        vals = np.geomspace(lo, hi, n)
-    else:
-        vals = np.linspace(lo, hi, n)
-    return Axis(key, kind, vals)
+    if spacing == "log" and (lo <= 0 or hi <= 0):
+        raise ConfigError(f"--vary {shorten(text)}: log spacing needs positive START and STOP", key)
+    return Axis(key, kind, lo=lo, hi=hi, n=n, log=spacing == "log")
 
 
 def evaluate(design: Design, values: dict, exact: bool = False, n: int | None = None,
@@ -97,7 +120,7 @@ class BoundaryFinder:
     def feed(self, i0: int, columns: dict) -> None:
         cols = stability_columns(columns)
         n0 = self.axes[0].n
-        x = self.axes[0].values
+        x = self.axes[0].at
         m = len(next(iter(columns.values())))
         idx = np.arange(i0, i0 + m)
         for c in cols:
@@ -112,12 +135,12 @@ class BoundaryFinder:
             cross = same_run & np.isfinite(a) & np.isfinite(b) & (np.sign(a) * np.sign(b) < 0)
             for k in np.nonzero(cross)[0]:
                 j = ia[k] % n0
-                x0, x1 = x[j], x[j + 1]
+                x0, x1 = float(x(j)), float(x(j + 1))
                 xc = x0 + (x1 - x0) * a[k] / (a[k] - b[k])
                 at = {}
                 rest = ia[k] // n0
                 for ax in self.axes[1:]:
-                    at[ax.key] = float(ax.values[rest % ax.n])
+                    at[ax.key] = float(ax.at(rest % ax.n))
                     rest //= ax.n
                 self.found.append({"key": self.axes[0].key, "result": c, "crossing": float(xc),
                                    "direction": "stabilizing" if b[k] > a[k] else "destabilizing",
@@ -129,7 +152,7 @@ def grid_values(axes: list[Axis], i0: int, i1: int) -> dict[str, np.ndarray]:
     """SI values of the varied keys at flat grid indices i0..i1 (first axis fastest)."""
     shape = tuple(a.n for a in axes)
     sub = np.unravel_index(np.arange(i0, i1), shape, order="F")
-    return {a.key: a.values[s] for a, s in zip(axes, sub)}
+    return {a.key: a.at(s) for a, s in zip(axes, sub)}
 
 
 def _chunk_task(design, axes, i0, i1, exact):
@@ -142,7 +165,7 @@ def check_corners(design: Design, axes: list[Axis]) -> None:
     key, so the grid's corners are its extreme points."""
     corners = np.array(np.meshgrid(*[[0, a.n - 1] for a in axes], indexing="ij")).reshape(len(axes), -1)
     try:
-        make_batch(design, {a.key: a.values[c] for a, c in zip(axes, corners)})
+        make_batch(design, {a.key: a.at(c) for a, c in zip(axes, corners)})
     except ConfigError as e:
         msg = e.message                                   # "message (at k of N points)"
         if msg.endswith(" points)") and " (at " in msg:
@@ -160,9 +183,11 @@ def run(design: Design, axes: list[Axis], exact: bool = False, chunk: int = CHUN
     """
     if len({a.key for a in axes}) != len(axes):
         raise ConfigError("the same key is varied twice", "--vary")
+    total = math.prod(a.n for a in axes)
+    if total > MAX_GRID_POINTS:
+        raise ConfigError(f"the grid has {total:.3g} points, more than {MAX_GRID_POINTS:.3g}", "--vary")
     check_corners(design, axes)
-    total = int(np.prod([a.n for a in axes]))
-    tasks = [(design, axes, i, min(i + chunk, total), exact) for i in range(0, total, chunk)]
+    tasks = ((design, axes, i, min(i + chunk, total), exact) for i in range(0, total, chunk))   # lazily
     yield from ordered_map(_chunk_task, tasks, workers, client, progress, size=lambda t: t[3] - t[2])
 
 

@@ -16,6 +16,8 @@ def _f(x, fmt="{:.4g}", unit=""):
         return "yes" if x else "NO"
     if isinstance(x, float) and math.isinf(x):
         return "inf (uncoupled)" if x > 0 else "-inf"
+    if isinstance(x, float) and x == 0:
+        x = 0.0                                   # no "-0.0000%"
     s = fmt.format(x)
     return f"{s} {unit}".rstrip()
 
@@ -96,7 +98,8 @@ def analysis_text(a: Analysis) -> str:
         rows += [(None, f"FLEX MODE {i}: {f['frequency_hz']:.5g} Hz"),
                  ("rho = delta^2/Izz^P", _f(f["rho"])),
                  ("K, K-bar, alpha", f"{f['gain']:.4g}, {f['gain_bar']:.4g}, {f['phase_deg']:.1f} deg"),
-                 ("phase rule (180 < alpha < 360)", "damps" if f["phase_stabilizes"] else "DRIVES the mode"),
+                 ("phase rule (180 < alpha < 360)", "does not apply (rho = 0)" if f["rho"] == 0 else
+                  "damps" if f["phase_stabilizes"] else "DRIVES the mode"),
                  ("damping ratio published Eq. 25", _f(f["damping_ratio_published"], "{:.4%}")),
                  ("damping ratio corrected", _f(f["damping_ratio_closed_form"], "{:.4%}")),
                  ("damping ratio exact root", _f(f["damping_ratio_exact"], "{:.4%}")),
@@ -104,6 +107,12 @@ def analysis_text(a: Analysis) -> str:
                  ("damping ratio net exact", _f(f["damping_ratio_net_exact"], "{:.4%}")),
                  ("mode stable (net, exact)", _f(f["stable"])),
                  ("verdict", _verdict_row(f["verdict"]))]
+        if f.get("repeated"):
+            rp = f["repeated"]
+            rows.append(("repeated mode", f"with {', '.join(x for x in rp['modes'] if x != f'flex_modes.{i}')} "
+                         f"(one uncoupled root); {rp['coupled_member']} carries the coupling rho "
+                         f"{rp['rho_total']:.4g}; closed-loop roots (net) "
+                         + ", ".join(f"{z['re']:.4g}{z['im']:+.5g}j" for z in rp["net_roots"])))
     lp = d["loop"]
     rows += [(None, "LOOP (margins of the rigid-body loop H = G/(Izz^P s^2))")] + loop_rows(lp)
     smp = d.get("sampled")
@@ -128,6 +137,9 @@ def analysis_text(a: Analysis) -> str:
     return "\n".join(out)
 
 
+MAX_LISTED = 8     # crossover frequencies listed in the text output (the JSON has them all)
+
+
 def margin_text(x, unit: str, fmt: str = "{:.2f}") -> str:
     """A margin: '-' where it does not apply (an unstable rigid loop), 'none' where no change of that
     kind destabilises the loop."""
@@ -142,7 +154,10 @@ def loop_rows(lp: dict) -> list[tuple[str, str]]:
     """The rows of a ``loop`` object (``analyze --json``, or ``sampled.loop``)."""
     cross = ", ".join(f"{w:.4g} rad/s (PM {margin_text(p, 'deg', '{:.1f}')})"
                       for w, p in zip(lp["crossovers_rad_s"], lp["phase_margins_deg"])) or "none"
-    pcross = ", ".join(f"{w:.4g} rad/s" for w in lp["phase_crossovers_rad_s"]) or "none"
+    pc = lp["phase_crossovers_rad_s"]
+    pcross = ", ".join(f"{w:.4g} rad/s" for w in pc[:MAX_LISTED]) or "none"
+    if len(pc) > MAX_LISTED:
+        pcross += f", ... ({len(pc)} in all, up to {pc[-1]:.4g} rad/s; every one in --json)"
     return [("rigid loop stable (Nyquist)", _f(lp["rigid_loop_stable"])),
             ("gain margin up / down", f"{margin_text(lp['gain_margin_up_db'], 'dB')} / "
                                       f"{margin_text(lp['gain_margin_down_db'], 'dB')}"),
@@ -152,8 +167,9 @@ def loop_rows(lp: dict) -> list[tuple[str, str]]:
 
 
 def _verdict_row(v: dict) -> str:
-    return (f"{'stable' if v['stable'] else 'UNSTABLE'}; the loop {v['loop_effect'].upper() if v['loop_effect'] == 'drives' else v['loop_effect']}"
-            f" it; limited by {v['limited_by']}")
+    effect = {"drives": "the loop DRIVES it", "damps": "the loop damps it",
+              "none": "the loop does not affect it"}[v["loop_effect"]]
+    return f"{'stable' if v['stable'] else 'UNSTABLE'}; {effect}; limited by {v['limited_by']}"
 
 
 def tune_table(d, r) -> str:

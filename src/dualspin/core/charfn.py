@@ -33,13 +33,12 @@ nutation-with-dampers root of B (:func:`dualspin.core.solve.uncoupled_nutation`)
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .controller import horner
-from .plant import PlantParams, _combine, dipoles, polynomial_matrix
+from .plant import MODELS, PlantParams, dipoles, polynomial_matrix
 
 
 @dataclass
@@ -96,13 +95,124 @@ class Dual:
     __rmul__ = __mul__
 
 
+def _scaled_dipoles(p: PlantParams, exclude=None):
+    """Stacked coefficients of the plant's dipoles, each divided by its constant coefficient
+    (omega^2, or sigma^2 + omega_n^2 for nutation): ``(w, c)``, each a list of three arrays of shape
+    (m, ...) for s^2, s, 1. Phi is scaled by a constant, its roots and W/S are unchanged, and the
+    products over hundreds of modes stay in range."""
+    ws, cs = [], []
+    if p.nutation:
+        sig, r = np.asarray(p.sigma, float), np.asarray(p.r, float)
+        k = sig * sig + np.asarray(p.omega_n, float) ** 2
+        k = np.where(k > 0, k, 1.0)
+        ws.append((1.0 / k, 2 * sig / k, np.ones_like(k)))
+        cs.append((r / k, r * sig / k, np.zeros_like(k)))
+    if len(p.delta2):
+        w, z, rho = (np.asarray(x, float) for x in (p.omega_f, p.zeta, p.rho))
+        ws.append((1.0 / (w * w), 2 * z / w, np.ones_like(w)))
+        cs.append((rho / (w * w), np.zeros_like(w), np.zeros_like(w)))
+    if not ws:
+        empty = [np.zeros((0,) + np.shape(p.Izz))] * 3
+        return empty, empty
+
+    def stack(parts, j):          # coefficient j of every dipole, (m, ...) over a common batch shape
+        arrs = [np.asarray(x[j], float)[None] if (i == 0 and p.nutation) else np.asarray(x[j], float)
+                for i, x in enumerate(parts)]
+        shape = np.broadcast_shapes(*(a.shape[1:] for a in arrs))
+        return np.concatenate([np.broadcast_to(a, a.shape[:1] + shape) for a in arrs], axis=0)
+    W = [stack(ws, j) for j in range(3)]
+    C = [stack(cs, j) for j in range(3)]
+    if exclude is not None:
+        keep = [i for i in range(W[0].shape[0]) if i != exclude]
+        W, C = [x[keep] for x in W], [x[keep] for x in C]
+    return W, C
+
+
 def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
+    """(W, S) of the (scaled) dipoles at ``s`` (values, or :class:`Dual` with ``s`` a Dual), O(m)
+    vectorised products (:func:`~dualspin.core.plant._combine`'s algebra without a division)."""
     p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
-    dps = [d for k, d in enumerate(dipoles(p)) if k != exclude]
-    ws = [horner(list(d.w), s) for d in dps]
-    cs = [eps * horner(list(d.c), s) for d in dps]
-    one = Dual(np.ones_like(s.v), np.zeros_like(s.v)) if isinstance(s, Dual) else np.ones_like(s)
-    return _combine(ws, cs, model, operator.mul, operator.sub, one)
+    Wc, Cc = _scaled_dipoles(p, exclude)
+    dual = isinstance(s, Dual)
+    sv = s.v if dual else np.asarray(s, complex)
+    eps = np.asarray(eps, float)
+    w = (Wc[0] * sv + Wc[1]) * sv + Wc[2]
+    c = eps * (Cc[0] * sv + Cc[1]) * sv
+    wd = 2 * Wc[0] * sv + Wc[1]
+    cd = eps * (2 * Cc[0] * sv + Cc[1])
+    m = w.shape[0]
+    shape = np.broadcast_shapes(w.shape[1:], np.shape(sv))
+    w, c, wd, cd = (np.broadcast_to(x, (m,) + shape) for x in (w, c, wd, cd))
+    # a flexible mode without coupling (rho = 0) is a factor w of both W and S: divide it out, so that
+    # Phi keeps only the roots that the loop moves (the mode's own root is its uncoupled root)
+    flex = np.arange(m) >= (1 if (p.nutation and exclude != 0) else 0)
+    free = (Cc[0] == 0) & flex.reshape((m,) + (1,) * (Cc[0].ndim - 1))
+    if np.any(free):
+        free = np.broadcast_to(free, w.shape)
+        w, wd = np.where(free, 1.0, w), np.where(free, 0.0, wd)
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    with np.errstate(all="ignore"):
+        Wv, Wd, v, d = _terms_fast(w, c, wd, cd, model)
+    if not (np.all(np.isfinite(Wv)) and np.all(np.isfinite(Wd)) and np.all(np.isfinite(v))
+            and np.all(np.isfinite(d))):
+        Wv, Wd, v, d = _terms_exact(w, c, wd, cd, model)
+    if dual:
+        return Dual(Wv, Wd * s.d), Dual(v, d * s.d)
+    return Wv, v
+
+
+def _terms_fast(w, c, wd, cd, model):
+    """W, W', S, S' by products and logarithmic derivatives (divides by each w_k: where one is zero,
+    as at the continuation's start, the result is not finite and :func:`_terms_exact` is used)."""
+    Wv = np.prod(w, axis=0)
+    Wd = Wv * np.sum(wd / w, axis=0)
+    if model == "eq24":
+        u, ud = w - c, wd - cd
+        v = np.prod(u, axis=0)
+        return Wv, Wd, v, v * np.sum(ud / u, axis=0)
+    q = c / w
+    R = 1.0 - np.sum(q, axis=0)
+    Rd = -np.sum((cd - q * wd) / w, axis=0)
+    return Wv, Wd, Wv * R, Wd * R + Wv * Rd
+
+
+def _terms_exact(w, c, wd, cd, model):
+    """W, W', S, S' without a division: prefix and suffix products, S = W - sum_k c_k prod_{j != k} w_j."""
+    m = w.shape[0]
+    if model == "eq24":
+        Wv, Wd = _product(w, wd)
+        v, d = _product(w - c, wd - cd)
+        return Wv, Wd, v, d
+    bv, bd = _prefix(w, wd)
+    av, ad = _prefix(w[::-1], wd[::-1])
+    av, ad = av[::-1], ad[::-1]
+    pv = bv[:m] * av[1:]
+    pd = bd[:m] * av[1:] + bv[:m] * ad[1:]
+    return bv[m], bd[m], bv[m] - np.sum(c * pv, axis=0), bd[m] - np.sum(cd * pv + c * pd, axis=0)
+
+
+def _prefix(w, wd):
+    """Prefix products of ``w`` (m, ...) with their derivatives: (m + 1, ...), the first 1."""
+    m = w.shape[0]
+    bv = np.ones((m + 1,) + w.shape[1:], complex)
+    bd = np.zeros((m + 1,) + w.shape[1:], complex)
+    for k in range(m):
+        bv[k + 1] = bv[k] * w[k]
+        bd[k + 1] = bd[k] * w[k] + bv[k] * wd[k]
+    return bv, bd
+
+
+def _product(w, wd):
+    """prod_k w_k and its derivative."""
+    bv, bd = _prefix(w, wd)
+    return bv[-1], bd[-1]
+
+
+def _dipole_scale(d):
+    """The constant coefficient of a dipole's w (omega^2, or sigma^2 + omega_n^2), 1 where it is not positive."""
+    c = np.asarray(d.w[-1], float)
+    return np.where(c > 0, c, 1.0)
 
 
 def uses_matrix(b: Batch, model="coupled", passive=False) -> bool:
@@ -136,7 +246,8 @@ def _controller_duals(b: Batch, S_: Dual):
 
 def characteristic_matrix(b: Batch, s, eps=1.0, passive=False) -> Dual:
     """Phi(s) and Phi'(s) from the polynomial matrix of the plant (module docstring), any plant:
-    D_G det P + N_G e^{-sT} cof_zz P, divided by Ixx Iyy on a dual-spin vehicle so that it equals
+    D_G det P + N_G e^{-sT} cof_zz P, divided by Ixx Iyy and scaled as the dipoles are (each mode by
+    1/omega_i^2, nutation by 1/(sigma^2 + omega_n^2)) on a dual-spin vehicle so that it equals
     the dipole form of :func:`characteristic` where both apply. ``passive`` False locks the dampers
     and drops sigma (:meth:`~dualspin.core.plant.PlantParams.without_dissipation`)."""
     p = b.plant if passive else b.plant.without_dissipation()
@@ -151,8 +262,15 @@ def characteristic_matrix(b: Batch, s, eps=1.0, passive=False) -> Dual:
     dP[..., iz, :] = Dd[..., None] * rowv + Dv[..., None] * rowd
     P[..., iz, iz] += Nv
     dP[..., iz, iz] += Nd
+    # the same constant scaling as the dipole form: each mode row by 1/omega_i^2, the nutation
+    # block by its dipole's constant coefficient (the determinant is linear in each row)
+    for i, d in enumerate(dipoles(p)[1 if p.nutation else 0:]):
+        j = iz + 1 + i
+        k = np.asarray(_dipole_scale(d))[..., None]
+        P[..., j, :] /= k
+        dP[..., j, :] /= k
     det, ddet = det_dual(P, dP)
-    scale = p.Ixx * p.Iyy if p.nutation else 1.0
+    scale = p.Ixx * p.Iyy * _dipole_scale(dipoles(p)[0]) if p.nutation else 1.0
     return Dual(det / scale, ddet / scale)
 
 
@@ -205,3 +323,14 @@ def composite_loop(b: Batch, s, exclude: int):
         W, S = _plant_terms(b, s, 1.0, "eq24", False, exclude)
         H = H * W / S
     return H
+
+
+def loop_response(b: Batch, s, model="coupled", passive=False):
+    """The loop G(s) theta_z/T_z = G W / (Izz^P s^2 S) with every dipole, at ``s`` for every point
+    (the scaled dipoles of :func:`_plant_terms`: no polynomial of high degree is formed)."""
+    s = np.asarray(s, complex)
+    G = horner(b.num, s) / horner(b.den, s)
+    if np.any(b.delay):
+        G = G * np.exp(-s * b.delay)
+    W, S = _plant_terms(b, s, 1.0, model, passive)
+    return G * W / (b.plant.Izz * s * s * S)

@@ -157,7 +157,7 @@ def _combine(ws, cs, model, mul, sub, one):
     """(W, S) from uncoupled terms ``ws`` and couplings ``cs`` (values or polynomials).
 
     W = prod w_k; coupled: S = W - sum_k c_k prod_{j != k} w_j;
-    Eq. 24: S = prod_k (w_k - c_k). Never divides by a w_k.
+    Eq. 24: S = prod_k (w_k - c_k). Never divides by a w_k; O(m) products for m dipoles.
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -169,14 +169,63 @@ def _combine(ws, cs, model, mul, sub, one):
         for w, c in zip(ws, cs):
             S = mul(S, sub(w, c))
         return W, S
+    # S = W - sum_k c_k prod_{j != k} w_j with prefix and suffix products: O(m), no division
+    m = len(ws)
+    before, after = [one] * (m + 1), [one] * (m + 1)
+    for k in range(m):
+        before[k + 1] = mul(before[k], ws[k])
+        after[m - 1 - k] = mul(after[m - k], ws[m - 1 - k])
     S = W
     for k, c in enumerate(cs):
-        term = c
-        for j, w in enumerate(ws):
-            if j != k:
-                term = mul(term, w)
-        S = sub(S, term)
+        S = sub(S, mul(c, mul(before[k], after[k + 1])))
     return W, S
+
+
+REPEATED = 1e-9    # relative distance of two flexible modes' uncoupled roots below which they are one
+
+
+def rotate_repeated(p: PlantParams, n: int = 1, tol: float = REPEATED) -> tuple[PlantParams, np.ndarray]:
+    """Flexible modes with one uncoupled root (same frequency and structural damping), per point, and
+    the batch with each such group **rotated** so that one member carries the group's coupling.
+
+    Two modes with one root -zeta w + j w sqrt(1 - zeta^2) span a plane of modal coordinates in which
+    any basis is a set of modes. The basis q_c = sum_i delta_i q_i / delta_G, delta_G^2 = sum_i
+    delta_i^2, and the combinations orthogonal to it turn the group into one mode coupled to the
+    despin axis with effective inertia delta_G^2 and uncoupled modes (delta = 0) that keep the open-
+    loop root: the same plant (the closed-loop eigenvalues are unchanged), in which every mode's root
+    is simple at zero coupling, so the continuation and the closed forms apply. The coupled member
+    is the group's last in order of frequency (then index): the member that continuation gives the
+    coupled root when the frequencies are a little apart (the coupling raises the frequency,
+    w / sqrt(1 - rho)), so the answer is continuous across the tolerance ``tol``.
+
+    ``n`` is the number of design points of ``p``. Returns ``(plant, group)``: the rotated plant
+    (``p`` itself when no point has a repeated mode) and ``group`` (m, n), for every mode the index of
+    its group's coupled member (its own index when it is not repeated).
+    """
+    m = len(p.delta2)
+    group = np.broadcast_to(np.arange(m)[:, None], (m, n)).copy()
+    if m < 2:
+        return p, group
+    w = np.broadcast_to(np.asarray(p.omega_f, float).reshape(m, -1), (m, n))
+    z = np.broadcast_to(np.asarray(p.zeta, float).reshape(m, -1), (m, n))
+    u = -z * w + 1j * w * np.sqrt(np.maximum(1 - z * z, 0.0))
+    order = np.lexsort((z.T, w.T)).T                       # (m, N): by frequency, then damping
+    us = np.take_along_axis(u, order, axis=0)
+    new = np.ones((m, n), bool)
+    new[1:] = np.abs(us[1:] - us[:-1]) > tol * np.abs(us[1:])
+    if new.all():
+        return p, group
+    lead = order.copy()                                     # the last member of each run, in sorted order
+    for k in range(m - 2, -1, -1):
+        lead[k] = np.where(new[k + 1], order[k], lead[k + 1])
+    np.put_along_axis(group, order, lead, axis=0)
+    d2 = np.broadcast_to(np.asarray(p.delta2, float).reshape(m, -1), (m, n))
+    total = np.zeros((m, n))
+    np.add.at(total, (group, np.broadcast_to(np.arange(n), (m, n))), d2)
+    rotated = np.where(group == np.arange(m)[:, None], total, 0.0)
+    if n == 1 and np.ndim(p.delta2) == 1:
+        rotated = rotated[:, 0]
+    return p._replace(delta2=rotated), group
 
 
 def state_matrices(p: PlantParams, eps=1.0) -> tuple[np.ndarray, np.ndarray, int]:

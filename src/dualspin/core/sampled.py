@@ -89,10 +89,21 @@ def z_roots(p: PlantParams, ctrl, T: float, td: float, starts: list, steps: int 
     ``starts`` is [(name, z at zero coupling)], e.g. e^{j omega_n T} for nutation."""
     lam = np.linalg.eigvals(closed_loop_z(p, ctrl, T, td))
     modes = {}
+    # a flexible mode without coupling (rho = 0, e.g. the uncoupled members of a repeated group,
+    # rotate_repeated) keeps its uncoupled root; the others are tracked among the remaining eigenvalues
+    fixed = [z0 for name, z0 in starts if name.startswith("flex_modes.")
+             and float(p.delta2[int(name.split(".")[1])]) == 0.0]
     for name, z0 in starts:
+        if name.startswith("flex_modes.") and float(p.delta2[int(name.split(".")[1])]) == 0.0:
+            modes[name] = complex(np.log(z0) / T)
+            continue
         z = z0
         for eps in np.linspace(0, 1, steps + 1)[1:]:
             ev = np.linalg.eigvals(closed_loop_z(_scaled(p, eps), ctrl, T, td))
+            for zf in fixed:                      # one eigenvalue per uncoupled mode is that mode's
+                k = np.argmin(np.abs(ev - zf))
+                if abs(ev[k] - zf) <= 1e-9 * abs(zf):
+                    ev = np.delete(ev, k)
             z = ev[np.argmin(np.abs(ev - z))]
         modes[name] = complex(np.log(z) / T)
     return np.log(lam.astype(complex)) / T, modes

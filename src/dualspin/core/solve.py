@@ -45,7 +45,7 @@ import numpy as np
 from . import closedform as ix
 from .charfn import Batch, characteristic, composite_loop, uses_matrix
 from .controller import PADE_ORDER, canonical_matrices
-from .plant import state_matrices
+from .plant import REPEATED, rotate_repeated, state_matrices
 
 NEWTON, CONTINUATION, NEAREST = 0, 1, 2
 METHOD_NAMES = {NEWTON: "newton from the closed form", CONTINUATION: "continuation in the coupling",
@@ -141,6 +141,25 @@ def _start(b: Batch, m: ModeArrays, model: str, passive: bool) -> np.ndarray:
     if uses_matrix(b, model, passive):
         return m.uncoupled_net
     return m.uncoupled - np.broadcast_to(b.plant.sigma, (b.n,))
+
+
+# --- repeated modes ----------------------------------------------------------------------------
+
+def uncoupled_mask(m: ModeArrays) -> np.ndarray:
+    """The points where flexible mode ``m`` has no coupling to the despin axis (rho = 0: zero effective
+    inertia, or an uncoupled member of a repeated group, :func:`repeated_modes`). Its root is then its
+    uncoupled root exactly, whatever the loop does, and its dipole is a factor of Phi that the
+    characteristic function divides out (:func:`~dualspin.core.charfn.characteristic`)."""
+    return np.zeros(np.shape(m.coupling), bool) if m.is_nutation else np.asarray(m.coupling) == 0
+
+
+def repeated_modes(b: Batch, tol: float = REPEATED) -> tuple[Batch, np.ndarray]:
+    """:func:`~dualspin.core.plant.rotate_repeated` on a batch: ``(batch, group)``, the batch with
+    every group of repeated flexible modes rotated so that one member (the last in order of
+    frequency, then index) carries the group's coupling (``b`` itself when there is none), and ``group`` (m, N) the index of that member for
+    every mode."""
+    p, group = rotate_repeated(b.plant, b.n, tol)
+    return (b if p is b.plant else replace(b, plant=p)), group
 
 
 # --- Newton and continuation -------------------------------------------------------------------
@@ -336,20 +355,21 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
     refs = [st if (m.is_nutation and uses_matrix(b, model, passive)) else m.uncoupled
             for m, st in zip(modes, starts)]
     out, flags = [], []
-    for m, seed, ref in zip(modes, seeds, refs):
+    fixed = [uncoupled_mask(m) for m in modes]
+    for m, seed, ref, fx in zip(modes, seeds, refs, fixed):
         s, conv = newton(b, seed, model, passive)
         with np.errstate(invalid="ignore"):
             jumped = np.abs(s - seed) > 0.5 * np.abs(seed - ref) + 1e-9 * np.abs(seed)
-        out.append(s)
         # a mode root that lost most of its frequency has likely landed on another root (say the
         # loop's real integrator root): let continuation decide
         lost = s.imag < 0.25 * np.abs(ref.imag)
-        flags.append(~conv | jumped | lost | force_fallback)
+        out.append(np.where(fx, m.uncoupled, s))
+        flags.append((~conv | jumped | lost | force_fallback) & ~fx)
     for i in range(len(out)):                     # two modes on nearly one root: both are suspect
         for j in range(i):
             same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
-            flags[i] |= same
-            flags[j] |= same
+            flags[i] |= same & ~fixed[i]
+            flags[j] |= same & ~fixed[j]
     final, methods = [], []
     for m, seed, st, s, bad in zip(modes, seeds, starts, out, flags):
         method = np.zeros(b.n, np.int8)
@@ -367,7 +387,7 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
                 continue
             with np.errstate(invalid="ignore"):
                 same = np.abs(final[i] - final[j]) < close * np.abs(final[i])
-            idx = np.nonzero(same & (methods[i] == NEWTON) & (methods[j] != NEWTON))[0]
+            idx = np.nonzero(same & (methods[i] == NEWTON) & (methods[j] != NEWTON) & ~fixed[i])[0]
             if idx.size:
                 final[i][idx], methods[i][idx] = _fallback(b.take(idx), starts[i][idx], seeds[i][idx], model,
                                                            passive)
@@ -450,5 +470,5 @@ def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.
             out.append(seed.astype(complex))
             continue
         s, _ = newton(off, seed, "coupled", passive)
-        out.append(s)
+        out.append(np.where(uncoupled_mask(m), m.uncoupled, s))
     return out
