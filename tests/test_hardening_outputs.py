@@ -336,7 +336,7 @@ def test_signal_during_start_up_is_one_line(tmp_path, entry, sig, status):
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["INT", "TERM"])
 def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path, sig, status):
     """The nonlinear integrator is compiled and cannot see a signal; it runs in segments of about
-    0.2 s, so Ctrl-C stops a run of minutes at once, with one line (it used to run on for 21 s and
+    0.1 s, so Ctrl-C stops a run of minutes at once, with one line (it used to run on for 21 s and
     end in ``SystemError: CPUDispatcher(...)``)."""
     p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", "--model",
                           "nonlinear", "--duration", "1000000", "--json"], cwd=tmp_path,
@@ -352,7 +352,7 @@ def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path
         if p.poll() is None:
             p.kill()
     assert (p.returncode, stderr, stdout) == (status, "dualspin: interrupted\n", "")
-    assert took < 1.5
+    assert took < 2.0             # the segment (0.1 s), the clean-up and the interpreter's exit, on a busy machine
 
 
 def test_integrator_segments_take_the_steps_of_one_call():

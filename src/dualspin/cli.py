@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
+import math
 import os
 import sys
 from pathlib import Path
@@ -119,11 +121,11 @@ def cmd_sweep(args) -> int:
     from . import sweep as sw
     from .config import load
     from .progress import Progress
-    from .units import si_unit
+    from .units import shorten, si_unit
 
     d = load(args.config)
     axes = [sw.parse_vary(d, v) for v in args.vary]
-    total = int(np.prod([a.n for a in axes]))
+    total = math.prod(a.n for a in axes)
     keep = args.json or args.plot or (total <= 60 and not args.csv)
     if keep and total > MAX_IN_MEMORY:
         raise DualSpinError(f"{total} points are too many for --json/--plot/the terminal table "
@@ -137,7 +139,10 @@ def cmd_sweep(args) -> int:
         if args.y:
             names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
             if args.y not in names:
-                raise DualSpinError(f"no result column {args.y!r}; columns are {', '.join(names)}", "--y")
+                near = difflib.get_close_matches(args.y, names, n=3, cutoff=0.5)
+                hint = (f"did you mean {', '.join(near)}?" if near else
+                        f"columns are {', '.join(names[:6])}, ... ({len(names)} in all, in docs/reference.md)")
+                raise DualSpinError(f"no result column {shorten(args.y)}; {hint}", "--y")
     sink = CsvSink(args.csv) if args.csv else None
     bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
     t0 = time.perf_counter()

@@ -195,11 +195,12 @@ def read_toml(path) -> dict:
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigFileError(f"configuration file not found: {p}") from None
+        hint = "" if (p.suffix or "/" in str(path)) else f" (nor a packaged example: {', '.join(EXAMPLES)})"
+        raise ConfigFileError(f"CONFIG: configuration file not found: {p}{hint}") from None
     except IsADirectoryError:
-        raise ConfigFileError(f"configuration path is a directory: {p}") from None
+        raise ConfigFileError(f"CONFIG: configuration path is a directory: {p}") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise ConfigFileError(f"cannot read {p}: {e}") from None
+        raise ConfigFileError(f"CONFIG: cannot read {p}: {e}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -337,6 +337,29 @@ def fit_noise(opt: SimOptions) -> float:
     return NOISE if opt.model == "linear" else max(NOISE, 0.01 * opt.rtol)
 
 
+DIVERGED = 1e12      # growth of the motion past which a run is cut (the model is meaningless beyond)
+
+
+def _end_at_divergence(res: SimResult) -> None:
+    """Cut the record of an unstable run where its motion (body rates and modal coordinates) has grown
+    :data:`DIVERGED`-fold or stopped being finite, with a warning: an exponential that runs on to
+    overflow carries no more information, and its infinities would poison every fit and plot."""
+    x = np.column_stack([res.omega[:, :2] if res.has_nutation else res.omega[:, 2:], res.modal])
+    size = np.max(np.abs(x), axis=1)
+    with np.errstate(invalid="ignore"):
+        ref = max(float(size[0]), float(np.min(size[np.isfinite(size) & (size > 0)], initial=np.inf)), 1e-300)
+        bad = ~np.isfinite(size) | (size > DIVERGED * ref)
+    if not bad.any():
+        return
+    j = max(int(np.argmax(bad)), 2)
+    for name in ("t", "omega", "azimuth", "torque", "rotor_rate", "modal", "momentum", "damper"):
+        a = getattr(res, name)
+        if a is not None:
+            setattr(res, name, a[:j])
+    res.warnings.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
+                        f"t = {res.t[-1]:.4g} s, where it had grown {DIVERGED:.0e}-fold")
+
+
 def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> SimResult:
     """Simulate ``design`` from an initial nutation (dual-spin) and modal displacement, and fit each mode.
 
@@ -373,6 +396,7 @@ def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> S
     else:
         res = _nonlinear(design, b, t, opt)
     res.warnings = warn + res.warnings
+    _end_at_divergence(res)
     ref = exact_reference(design, opt, analysis)
     res.reference = ref
     t0 = _fit_start(ref.all_roots, list(ref.roots.values()), float(t[-1]))
@@ -514,6 +538,8 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     torque = np.zeros(steps + 1)
     u_prev = 0.0
     on = 1.0 if opt.controller else 0.0
+    size0 = max(float(np.max(np.abs(X[0, :n]))), 1e-300)
+    end = steps
     for k in range(steps):
         y = X[k, iz]
         u = -on * float((Cc @ xc)[0] + Dc[0, 0] * y)
@@ -522,8 +548,14 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
         X[k + 1] = P2 @ x + G2 * u
         torque[k] = u
         u_prev = u
-    torque[-1] = torque[-2] if steps else 0.0
-    t = np.arange(steps + 1) * T
+        if not np.max(np.abs(X[k + 1, :n])) <= DIVERGED * size0:     # an unstable loop: stop, before overflow
+            end = k + 1
+            notes.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
+                         f"t = {end * T:.4g} s, where it had grown {DIVERGED:.0e}-fold")
+            break
+    X, torque = X[:end + 1], torque[:end + 1]
+    torque[-1] = torque[-2] if end else 0.0
+    t = np.arange(end + 1) * T
     r = _linear_result(v, names, t, X[:, :n], torque, lambda j: X[:, n + j])
     r.model = "linear (sampled-data controller)"
     r.warnings = notes
@@ -612,18 +644,28 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
     u_prev, total = 0.0, 0
     on = 1.0 if opt.controller else 0.0
     h0 = T / 4
+    motion = lambda x: max(float(np.max(np.abs(x[L.span("omega")][:2]))), float(np.max(np.abs(x[L.span("q")]), initial=0.0)))  # noqa: E731
+    size0 = max(motion(y), 1e-300)
     for k in range(steps):
         psi = float(nl.azimuth(y, P))
         u = -on * float((Cc @ xc)[0] + Dc[0, 0] * psi)
         xc = Ac @ xc + Bc[:, 0] * psi
         for t0, t1, held in ((t[k], t[k] + td, u_prev), (t[k] + td, t[k + 1], u)):
             if t1 > t0:
-                seg, n_, ok, _ = nl.integrate(y, np.array([t0, t1]), P._replace(torque_held=held), opt.rtol,
-                                              opt.atol, h0, opt.max_steps)
+                try:
+                    seg, n_, ok, _ = nl.integrate(y, np.array([t0, t1]), P._replace(torque_held=held), opt.rtol,
+                                                  opt.atol, h0, opt.max_steps)
+                except np.linalg.LinAlgError:       # the state stopped being finite inside a step
+                    seg, n_, ok = None, 0, False
                 total += n_
                 if not ok:
-                    raise ConfigError(f"the integrator stopped at t = {t0:.4g} s", "--rtol")
+                    break
                 y = seg[-1]
+        if not ok or not np.all(np.isfinite(y)) or motion(y) > DIVERGED * size0:
+            t, Y = t[:k + 1], Y[:k + 1]          # an unstable loop: the record ends at the last sample
+            notes.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
+                         f"t = {t[-1]:.4g} s, where it had grown {motion(Y[-1]) / size0:.2g}-fold")
+            break
         Y[k + 1] = y
         u_prev = u
     res = _nonlinear_result("nonlinear (sampled-data controller)", t, Y, P, total, notes)

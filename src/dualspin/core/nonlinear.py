@@ -355,7 +355,7 @@ def integrate(y0, t_out, P, rtol, atol, h0, max_steps):
     return Y, steps, True, h
 
 
-SEGMENT_SECONDS = 0.2      # wall time of one compiled segment: Ctrl-C is seen between segments
+SEGMENT_SECONDS = 0.1      # wall time of one compiled segment: Ctrl-C is seen between segments
 
 
 def integrate_segments(y0, t_out, P, rtol, atol, h0, max_steps, seconds: float = SEGMENT_SECONDS):
@@ -373,6 +373,8 @@ def integrate_segments(y0, t_out, P, rtol, atol, h0, max_steps, seconds: float =
         start = time.perf_counter()
         try:
             seg, n, ok, h = integrate(y, t_out[j:hi + 1], P, rtol, atol, h, max_steps - steps)
+        except np.linalg.LinAlgError:      # the state stopped being finite inside a step (a divergence)
+            return Y[:j + 1], steps, False
         except SystemError as e:
             # a signal handler that raised while the compiled dispatcher ran (Ctrl-C, SIGTERM): the
             # dispatcher reports it as a SystemError caused by the handler's exception
