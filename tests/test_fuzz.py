@@ -62,13 +62,44 @@ STRINGS = st.sampled_from([
     "x" * 5000, "1" * 300 + " rpm", "$\\frac{$", "<script>", "1 dimensionless", "3 rad/s/s",
     "0.1 ft*lbf/deg", "1e308 ft*lbf/deg", "10 s", "-10 s", "1e300 s", "0.004 s", "0.7"])
 VALUES = st.one_of(NUMBERS, STRINGS, st.booleans(), st.builds(list), st.builds(dict), st.builds(lambda: [1, 2]),
-                   st.builds(lambda: {"a": 1}), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True))
-STAGE_TYPES = ["lead", "lag", "integral", "lowpass1", "lowpass2", "biquad", "delay", "notch", "pid", "x"]
-STAGE_KEYS = ["tau", "omega", "zeta", "omega_num", "zeta_num", "omega_den", "zeta_den", "time", "tau_z", "tau_p"]
+                   st.builds(lambda: {"a": 1}),
+                   st.sampled_from([(1.0, 0.0, 100.0), (1.0, 0.0), (0.0,), (1e308, 1.0), (1.0, 2.0, 1.0)]).map(list), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True))
+STAGE_TYPES = ["lead", "leadlag", "integral", "lowpass1", "lowpass2", "biquad", "delay", "tf", "notch", "x"]
+STAGE_KEYS = ["tau", "omega", "zeta", "omega_num", "zeta_num", "omega_den", "zeta_den", "time", "tau1", "tau2",
+              "num", "den"]
 TOP_KEYS = {"vehicle": ["Ixx", "Iyy", "Izz_payload", "Izz_rotor", "Ixz_payload", "spin_rate", "mass"],
             "controller": ["gain", "stages", "sample_time", "compute_delay", "prewarp"],
             "passive": ["time_constant"],
             "damper": ["mass", "position", "axis", "stiffness", "damping", "frequency"]}
+
+
+FACTORS = st.sampled_from([0.0, 1e-6, 0.01, 0.1, 0.5, 0.9, 0.999, 1.0, 1.001, 1.1, 2.0, 10.0, 100.0, 1e6, -1.0])
+
+
+def _scaled(value, factor):
+    """A number, or the number of a quantity string, times ``factor`` (None if it has none)."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return value * factor
+    if isinstance(value, str):
+        m = re.match(r"^\s*([-+0-9.eE]+)(.*)$", value)
+        if m:
+            try:
+                return f"{float(m.group(1)) * factor!r}{m.group(2)}"
+            except ValueError:
+                return None
+    return None
+
+
+def _numeric_leaves(cfg, path=()):
+    """Every (container, key) holding a number or a quantity string."""
+    items = cfg.items() if isinstance(cfg, dict) else enumerate(cfg) if isinstance(cfg, list) else []
+    for k, v in items:
+        if isinstance(v, (dict, list)):
+            yield from _numeric_leaves(v, path + (k,))
+        elif _scaled(v, 1.0) is not None:
+            yield cfg, k
 
 
 @st.composite
@@ -76,16 +107,22 @@ def configs(draw):
     cfg = _base(draw(st.integers(0, 60)))
     for _ in range(draw(st.integers(1, 4))):
         what = draw(st.integers(0, 9))
+        if draw(st.booleans()):      # a plausible edit: scale one number (valid values near the edges)
+            leaves = list(_numeric_leaves(cfg))
+            if leaves:
+                box, k = draw(st.sampled_from(leaves))
+                box[k] = _scaled(box[k], draw(FACTORS))
+                continue
         table = draw(st.sampled_from(list(TOP_KEYS) + ["flex_modes", "name", "extra"]))
         if table == "flex_modes":
-            modes = cfg.setdefault("flex_modes", [])
+            modes = cfg.get("flex_modes")
+            if not isinstance(modes, list):
+                modes = cfg["flex_modes"] = []
             if what < 3 or not modes:
                 modes.append({k: draw(VALUES) for k in draw(st.sets(st.sampled_from(
                     ["frequency", "effective_inertia", "zeta", "bogus"]), max_size=4))})
             elif what < 5:
                 modes.extend(copy.deepcopy(modes[0]) for _ in range(draw(st.integers(1, 3))))  # repeated modes
-            elif not isinstance(modes, list):
-                pass
             else:
                 m = draw(st.sampled_from(modes))
                 if isinstance(m, dict):

@@ -311,3 +311,30 @@ def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
                                                  "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], tmp_path, 15.0)
         assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
         assert 0 < peak < GB, peak
+
+@pytest.mark.parametrize("stage, key", [
+    ('{ type = "biquad", omega_num = "80 rad/s", zeta_num = 0.3, omega_den = "160 rad/s", zeta_den = 0.0 }',
+     "controller.stages.4.zeta_den"),
+    ('{ type = "lowpass2", omega = "80 rad/s", zeta = 0 }', "controller.stages.4.zeta"),
+    ('{ type = "tf", num = [1.0], den = [0.01, 0.0, 1.0] }', "controller.stages.4.den")])
+def test_undamped_controller_poles_are_refused(tmp_path, stage, key):
+    """Found by the fuzz suite: a stage with poles on the imaginary axis made the margins divide by
+    zero (an internal error). A zero on the axis (a true notch, zeta_num = 0) stays allowed."""
+    text = open(dualspin_example("paper_pointing")).read().replace(
+        '  { type = "biquad", omega_num = "80 rad/s", zeta_num = 0.3, omega_den = "160 rad/s", zeta_den = 0.6 },',
+        '  { type = "biquad", omega_num = "80 rad/s", zeta_num = 0.3, omega_den = "160 rad/s", zeta_den = 0.6 },\n  '
+        + stage + ",")
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    rc, err = run_subprocess(["analyze", str(f)], tmp_path)
+    assert_one_line_error(rc, err, key, "imaginary axis")
+    f.write_text(text.replace(stage, '{ type = "biquad", omega_num = "80 rad/s", zeta_num = 0.0, '
+                                     'omega_den = "80 rad/s", zeta_den = 0.5 }'))
+    rc, err = run_subprocess(["analyze", str(f), "--json"], tmp_path)
+    assert rc == 0, err
+
+
+
+def dualspin_example(name):
+    from importlib.resources import files
+    return files("dualspin").joinpath(f"data/{name}.toml")

@@ -49,6 +49,9 @@ STAGE_KEYS: dict[str, dict[str, str]] = {
 }
 
 
+POLE_DAMPING = {"lowpass2": ("zeta",), "biquad": ("zeta_den",)}   # damping ratios of a stage's poles
+
+
 def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
     """Validity of a stage's scalar parameters, for one design or N (arrays): time constants and
     frequencies positive, damping ratios and a delay >= 0. The one definition used by :class:`Stage`
@@ -58,7 +61,11 @@ def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
         if kind == "coefficients" or k not in params:
             continue
         x = np.asarray(params[k], float)
-        if kind == "dimensionless" or stype == "delay":
+        if k in POLE_DAMPING.get(stype, ()):
+            out.append(Check(f"{key}.{k}", (x > 0) & np.isfinite(x), lambda i, x=x: (
+                f"damping ratio of the stage's poles must be > 0 (0 puts them on the imaginary axis, where "
+                f"the loop has no margins), got {value_at(x, i)!r}")))
+        elif kind == "dimensionless" or stype == "delay":
             out.append(Check(f"{key}.{k}", (x >= 0) & np.isfinite(x), lambda i, x=x, k=k: (
                 f"{'damping ratio' if k.startswith('zeta') else 'delay'} must be >= 0, got {value_at(x, i)!r}")))
         else:
@@ -88,6 +95,11 @@ def stage_polynomials(stype: str, params: dict, key: str = "stage") -> tuple[np.
             raise ControllerError("denominator is zero", f"{key}.den")
         if num.size == 0:
             raise ControllerError("numerator is zero (the loop would be open)", f"{key}.num")
+        poles = np.roots(den)
+        axis = poles[(np.abs(poles.real) <= 1e-9 * np.abs(poles)) & (np.abs(poles) > 0)]
+        if axis.size:
+            raise ControllerError(f"poles on the imaginary axis at +-{abs(axis[0].imag):.4g} rad/s (undamped: the "
+                                  "loop has no margins there); give them some damping", f"{key}.den")
         return num, den
     raise_first(stage_checks(stype, params, key), ControllerError)
     checked = {k: float(params[k]) for k in STAGE_KEYS[stype]}
