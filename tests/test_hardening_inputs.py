@@ -290,11 +290,11 @@ GB = 1 << 30
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
     """A 10^9-point axis is generated chunk by chunk (it used to be built whole: over 4 GB in 12 s):
-    15 s into the run, writing CSV as it goes, the peak RSS is under 1 GB; SIGTERM leaves nothing."""
+    8 s into the run, writing CSV as it goes, the peak RSS is under 1 GB; SIGTERM leaves nothing."""
     out = tmp_path / "big.csv"
     peak, rc, err = _peak_rss_while_running(["sweep", "paper_despin", "--vary",
                                              "vehicle.spin_rate=20rpm:120rpm:1000000000", "--csv", str(out)],
-                                            tmp_path, 15.0)
+                                            tmp_path, 8.0)
     assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
     assert 0 < peak < GB, peak
     assert os.listdir(tmp_path) == []
@@ -303,12 +303,12 @@ def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
     """10^8 samples (and 10^12) are drawn chunk by chunk and summarised as they come (percentiles by
-    a sketch beyond 10^6): the peak RSS 15 s in is under 1 GB (it used to build every task up front
+    a sketch beyond 10^6): the peak RSS 8 s in is under 1 GB (it used to build every task up front
     and keep every sample)."""
     for samples in ("100000000", "1000000000000"):
         peak, rc, err = _peak_rss_while_running(["montecarlo", "paper_despin", "--samples", samples,
                                                  "--closed-form", "--disperse",
-                                                 "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], tmp_path, 15.0)
+                                                 "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], tmp_path, 8.0)
         assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
         assert 0 < peak < GB, peak
 

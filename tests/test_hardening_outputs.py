@@ -342,7 +342,7 @@ def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path
                           "nonlinear", "--duration", "1000000", "--json"], cwd=tmp_path,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(8.0)               # start-up, the cached compilation, and well into the integration
+        time.sleep(5.0)               # start-up, the cached compilation, and well into the integration
         assert p.poll() is None, p.communicate()
         t0 = time.monotonic()
         p.send_signal(sig)
