@@ -59,8 +59,11 @@ def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path)
 
 
 def test_notch_makes_the_mode_stable_over_the_band(tmp_path):
+    """The paper's own stage for example 2 is a lead biquad adding (160/80)^2 = 12 dB above the band;
+    the leadlag family, allowed those 12 dB, damps the mode over 10-30 Hz."""
     out = tmp_path / "notched.toml"
-    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:30Hz", "-o", str(out))
+    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:30Hz", "--family", "leadlag", "--max-hf-gain", "12",
+             "-o", str(out))
     assert p.returncode == 0, p.stderr
     d = load(out)
     assert d.controller.stages[-1].type == "biquad"

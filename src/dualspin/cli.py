@@ -363,13 +363,19 @@ def cmd_tune(args) -> int:
     t0 = time.perf_counter()
     with Progress(args.maxiter, "tune (global search)") as prog:
         r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog)
-    print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
-          f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
-    print(tune_table(d, r))
-    return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint")
+    if args.json:
+        from .config import design_from_dict
+        from .design import result_dict
+        from .output import dumps
+        print(dumps(result_dict(r, d, design_from_dict(r.raw, d.source))))
+    else:
+        print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
+              f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
+        print(tune_table(d, r))
+    return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint", args.json)
 
 
-def _write_design(r, raw: dict, output, header: str, key: str) -> int:
+def _write_design(r, raw: dict, output, header: str, key: str, json_out: bool = False) -> int:
     """Refuse an infeasible result (the best found is already printed), else write the configuration."""
     from .config import to_toml
     from .output import write_atomic
@@ -379,14 +385,15 @@ def _write_design(r, raw: dict, output, header: str, key: str) -> int:
                             key)
     if output:
         write_atomic(Path(output), header + "\n" + to_toml(raw), "-o")
-        print(f"  wrote {output}")
+        print(f"  wrote {output}", file=sys.stderr if json_out else sys.stdout)   # stdout stays one JSON document
     return 0
 
 
 def cmd_notch(args) -> int:
-    from .textout import tune_table
+    from .output import dumps
+    from .textout import notch_table
     from .config import load
-    from .design import design_notch, parse_constraint, stable_bands
+    from .design import design_notch, parse_constraint, result_dict, stable_bands
     from .progress import Progress
     from .units import cli_quantity
 
@@ -397,24 +404,29 @@ def cmd_notch(args) -> int:
     lo, hi = (cli_quantity(x.strip(), "--band", "frequency") for x in parts)
     if not 0 < lo < hi:
         raise DualSpinError(f"--band {args.band[:40]!r}: needs 0 < LO < HI (got {lo:g} Hz to {hi:g} Hz)", "--band")
+    for name in ("crossover_ratio", "attenuation", "max_hf_gain"):
+        x = getattr(args, name)
+        if not (math.isfinite(x) and (x > 1 if name == "crossover_ratio" else 0 <= x <= 200)):
+            raise DualSpinError(f"must be {'above 1' if name == 'crossover_ratio' else 'from 0 to 200 dB'}, "
+                                f"got {x:g}", "--" + name.replace("_", "-"))
     cons = [parse_constraint(c) for c in args.constraint or []]
     if not 0 <= args.mode < len(d.vehicle.flex_modes):
         raise DualSpinError(f"no flexible mode {args.mode}; the configuration has {len(d.vehicle.flex_modes)}",
                             "--mode")
     _check_outputs(args, "output")
     f_lo, f_hi = min(lo / 3, 1.0), max(3 * hi, 100.0)
-    before = stable_bands(d, args.mode, f_lo, f_hi)
     with Progress(40, "notch (global search)") as prog:
-        tuned, r = design_notch(d, args.mode, (lo, hi), cons, seed=args.seed, progress=prog)
-    after = stable_bands(tuned, args.mode, f_lo, f_hi)
-    fmt = lambda bands: ", ".join(f"{a:.3g}-{b:.3g} Hz" for a, b in bands) or "none"  # noqa: E731
-    stage = tuned.raw["controller"]["stages"][-1]
-    print(f"{d.name}: notch for mode {args.mode} over {lo:g}-{hi:g} Hz")
-    print(f"  biquad stage: omega_num {stage['omega_num']}, zeta_num {stage['zeta_num']}, "
-          f"omega_den {stage['omega_den']}, zeta_den {stage['zeta_den']}")
-    print(tune_table(d, r))
-    print(f"  mode {args.mode} stable for frequencies: before {fmt(before)}; after {fmt(after)}")
-    return _write_design(r, tuned.raw, args.output, f"# notch designed by dualspin notch from {d.source}", "--band")
+        n = design_notch(d, args.mode, (lo, hi), cons, seed=args.seed, family=args.family,
+                         crossover_ratio=args.crossover_ratio, max_hf_gain_db=args.max_hf_gain,
+                         attenuation_db=args.attenuation, progress=prog)
+    if args.json:
+        print(dumps(result_dict(n.tune, d, n.design, n)))
+    else:
+        before = stable_bands(d, args.mode, f_lo, f_hi)
+        after = stable_bands(n.design, args.mode, f_lo, f_hi)
+        print(notch_table(d, n, before, after))
+    return _write_design(n.tune, n.design.raw, args.output, f"# notch designed by dualspin notch from {d.source}",
+                         "--band", args.json)
 
 
 def cmd_analyze(args) -> int:
@@ -547,21 +559,37 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--objective", choices=["nutation", "flex", "all"], default="nutation")
     tu.add_argument("--constraint", action="append", metavar="C",
                     help="phase_margin>=30deg, gain_margin>=6dB, crossover<=2rad/s, stable_band=10Hz:40Hz, "
-                         "spin_rate=60rpm:80rpm (repeatable)")
+                         "spin_rate=60rpm:80rpm (repeatable). Without a crossover constraint the crossover is "
+                         "kept at most 0.8 x the nutation frequency |s_o| and 0.5 x the lowest flexible mode's")
     tu.add_argument("-o", "--output", metavar="tuned.toml", type=_path("-o"), help="write the tuned configuration")
     tu.add_argument("--seed", type=_seed("--seed"), default=0)
     tu.add_argument("--maxiter", type=_positive_int("--maxiter"), default=60, help="global-search generations")
+    tu.add_argument("--json", action="store_true", help="print the whole result as JSON")
     tu.set_defaults(func=cmd_tune)
 
-    no = sub.add_parser("notch", help="design a biquad stage that damps one mode over a frequency band",
-                        description="Add a biquad stage tuned so the mode is damped for every frequency in the "
-                                    "band while keeping the rigid-body margins.")
+    no = sub.add_parser("notch", help="design a notch stage that damps one mode over a frequency band",
+                        description="Add a stage from a family an engineer recognises, tuned for the worst net "
+                                    "damping of the mode over the band, keeping the loop: phase margin >= 30 deg "
+                                    "at every crossover, gain margin >= 6 dB up and down, no more gain crossovers "
+                                    "than the original loop, the crossover within --crossover-ratio of the "
+                                    "original's.")
     no.add_argument("config", metavar="CONFIG")
     no.add_argument("--mode", type=int, default=0, metavar="I", help="flexible mode index (default 0)")
     no.add_argument("--band", required=True, metavar="LO:HI", help="mode frequency band, e.g. 10Hz:30Hz")
+    no.add_argument("--family", choices=["phase", "gain", "leadlag"], default="phase",
+                    help="phase: a notch (zeros and poles at one frequency, zeros less damped; gain 1 at 0 and "
+                         "infinity) placed for its phase (default); gain: a notch inside the band attenuating it "
+                         "by --attenuation; leadlag: a general biquad, adding at most --max-hf-gain above the band")
+    no.add_argument("--crossover-ratio", type=float, default=1.25, metavar="R",
+                    help="keep the crossover within R of the original's, both ways (default 1.25)")
+    no.add_argument("--attenuation", type=float, default=6.0, metavar="DB",
+                    help="gain family: least attenuation across the band, dB (default 6)")
+    no.add_argument("--max-hf-gain", type=float, default=6.0, metavar="DB",
+                    help="leadlag family: most gain the stage may add above the band, dB (default 6)")
     no.add_argument("--constraint", action="append", metavar="C",
-                    help="loop constraints (default phase_margin>=30deg and gain_margin>=6dB)")
+                    help="loop constraints replacing the default margins (phase_margin>=30deg, gain_margin>=6dB)")
     no.add_argument("-o", "--output", metavar="F", type=_path("-o"), help="write the configuration with the notch")
+    no.add_argument("--json", action="store_true", help="print the whole result as JSON")
     no.add_argument("--seed", type=_seed("--seed"), default=0)
     no.set_defaults(func=cmd_notch)
 

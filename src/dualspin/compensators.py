@@ -14,6 +14,8 @@ lowpass1  omega / (s + omega)                                     omega
 lowpass2  omega^2 / (s^2 + 2 zeta omega s + omega^2)              omega, zeta
 biquad    (w_d^2/w_n^2)(s^2 + 2 z_n w_n s + w_n^2)                omega_num, zeta_num,
           / (s^2 + 2 z_d w_d s + w_d^2)   (unity DC gain)         omega_den, zeta_den
+notch     (s^2 + 2 z_n w s + w^2) / (s^2 + 2 z_d w s + w^2)       omega, zeta_num,
+          (gain 1 at 0 and infinity; z_n < z_d: a notch)          zeta_den
 delay     exp(-s T)                                               time
 tf        num(s) / den(s), SI coefficients, highest power first   num, den
 ========  ======================================================  =========================
@@ -44,12 +46,13 @@ STAGE_KEYS: dict[str, dict[str, str]] = {
     "lowpass2": {"omega": "angular_rate", "zeta": "dimensionless"},
     "biquad": {"omega_num": "angular_rate", "zeta_num": "dimensionless",
                "omega_den": "angular_rate", "zeta_den": "dimensionless"},
+    "notch": {"omega": "angular_rate", "zeta_num": "dimensionless", "zeta_den": "dimensionless"},
     "delay": {"time": "delay"},
     "tf": {"num": "coefficients", "den": "coefficients"},
 }
 
 
-POLE_DAMPING = {"lowpass2": ("zeta",), "biquad": ("zeta_den",)}   # damping ratios of a stage's poles
+POLE_DAMPING = {"lowpass2": ("zeta",), "biquad": ("zeta_den",), "notch": ("zeta_den",)}   # damping ratios of a stage's poles
 
 
 def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
@@ -70,6 +73,11 @@ def stage_checks(stype: str, params: dict, key: str) -> list[Check]:
                 f"{'damping ratio' if k.startswith('zeta') else 'delay'} must be >= 0, got {value_at(x, i)!r}")))
         else:
             out.append(Check(f"{key}.{k}", (x > 0) & np.isfinite(x), lambda i, x=x: f"must be positive, got {value_at(x, i)!r}"))
+    if stype == "notch" and "zeta_num" in params and "zeta_den" in params:
+        zn, zd = np.asarray(params["zeta_num"], float), np.asarray(params["zeta_den"], float)
+        out.append(Check(f"{key}.zeta_num", ~(zn > zd), lambda i: (
+            f"a notch's zeros are less damped than its poles: zeta_num {value_at(zn, i)!r} exceeds zeta_den "
+            f"{value_at(zd, i)!r} (a resonant peak: use a biquad)")))
     return out
 
 

@@ -112,11 +112,12 @@ class Constraint:
             return f"stable_band={self.lo:g}Hz:{self.hi:g}Hz"
         if self.name == "spin_rate":
             return f"spin_rate={self.lo * 30 / math.pi:g}rpm:{self.hi * 30 / math.pi:g}rpm"
-        unit = {"phase_margin": "deg", "gain_margin": "dB", "crossover": "rad/s"}[self.name]
-        return f"{self.name}{self.op}{self.value:g}{unit}"
+        unit = {"phase_margin": "deg", "gain_margin": "dB", "crossover": "rad/s", "crossovers": "",
+                "hf_gain": "dB", "band_gain": "dB", "band_worst_damping": ""}[self.name]
+        return f"{self.name}{self.op}{self.value:.6g}{unit}"
 
 
-_KINDS = {"phase_margin": "angle", "gain_margin": "dB", "crossover": "angular_rate"}
+_KINDS = {"phase_margin": "angle", "gain_margin": "dB", "crossover": "angular_rate", "hf_gain": "dB"}
 MAX_DB = 1000.0      # largest |gain margin| a constraint may state, dB
 
 
@@ -166,14 +167,20 @@ class Evaluation:
 
 
 def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
-             constraints: list[Constraint]) -> Evaluation:
-    """Objective and constraint violations for the population X (P, len(free)), vectorised."""
+             constraints: list[Constraint], expand=None, band=None, extra=None) -> Evaluation:
+    """Objective and constraint violations for the population X (P, len(free)), vectorised.
+
+    ``expand(X)``: the configuration keys' SI values of the population (default: each free key its
+    column); ``band`` = (mode, lo_hz, hi_hz) for the objective ``"band"`` (the worst net damping of
+    the mode over the band and of every other mode at its own frequency); ``extra(values)``: further
+    metrics (dict of arrays) that constraints may name."""
     X = np.atleast_2d(X)
     P = X.shape[0]
     spins = [c for c in constraints if c.name == "spin_rate"]
     spin_grid = np.linspace(spins[0].lo, spins[0].hi, SPIN_POINTS) if spins else None
     K = spin_grid.size if spin_grid is not None else 1
-    values = {f.key: np.repeat(X[:, j], K) for j, f in enumerate(free)}
+    base = expand(X) if expand is not None else {f.key: X[:, j] for j, f in enumerate(free)}
+    values = {k: np.repeat(np.asarray(v, float), K) for k, v in base.items()}
     if spin_grid is not None:
         values["vehicle.spin_rate"] = np.tile(spin_grid, P)
     b = make_batch(design, values, n=P * K, collect_invalid=True)
@@ -191,6 +198,12 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         if not flex:
             raise ConfigError("objective 'flex' needs flexible modes", "--objective")
         obj = -np.min(flex, axis=0)
+    elif objective == "band":
+        mode, lo, hi = band
+        worst = _band_worst(design, values, Constraint("stable_band", lo=lo, hi=hi), [mode])
+        metrics["band_worst_damping"] = worst
+        others = [zeta[n] for n in names if n != f"flex_modes.{mode}"]
+        obj = -np.min([worst] + others, axis=0)
     else:
         obj = -np.min([zeta[n] for n in names], axis=0)
     lam = closed_loop_eigenvalues(b, passive=True)
@@ -198,11 +211,13 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     bm = batch_margins(b.num, b.den, b.delay, b.plant.Izz)
     viol = np.where(unstable | bad, 1.0, 0.0)
     metrics.update(loop_margin_metrics(bm))
+    if extra is not None:
+        metrics.update({k: np.asarray(v, float) for k, v in extra(values).items()})
     for c in constraints:
-        if c.name in ("phase_margin", "gain_margin", "crossover"):
+        if c.name in metrics and c.name != "stable_band_worst_damping":
             viol = viol + margin_violation(c, metrics[c.name])
         elif c.name == "stable_band":
-            worst = _band_worst(design, values, c, len(design.vehicle.flex_modes))
+            worst = _band_worst(design, values, c, range(len(design.vehicle.flex_modes)))
             metrics["stable_band_worst_damping"] = worst
             # every mode damped by at least BAND_MIN_DAMPING anywhere in the band
             viol = viol + np.maximum(BAND_MIN_DAMPING - worst, 0) * 100 + np.where(np.isfinite(worst), 0.0, 1.0)
@@ -210,8 +225,9 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     # worst case over the spin-rate range
     obj = obj.reshape(P, K).max(axis=1)
     viol = viol.reshape(P, K).max(axis=1)
-    metrics = {k: np.asarray(v).reshape(P, K).min(axis=1) if k != "crossover" else np.asarray(v).reshape(P, K).max(axis=1)
-               for k, v in metrics.items()}
+    worst_is_max = ("crossover", "crossovers", "hf_gain", "band_gain")
+    metrics = {k: np.asarray(v, float).reshape(P, K).max(axis=1) if k in worst_is_max
+               else np.asarray(v, float).reshape(P, K).min(axis=1) for k, v in metrics.items()}
     return Evaluation(obj, viol, metrics)
 
 
@@ -233,6 +249,7 @@ def loop_margin_metrics(m) -> dict:
             "gain_margin_down": np.asarray(m.gain_margin_down_db, float),
             "phase_margin": np.asarray(m.min_phase_margin_deg, float),
             "crossover": np.asarray(m.crossover_rad_s, float),
+            "crossovers": np.asarray(m.n_crossovers, float),
             "rigid_loop_stable": np.asarray(m.rigid_loop_stable, float)}
 
 
@@ -247,18 +264,21 @@ def margin_violation(c: Constraint, x) -> np.ndarray:
     scale = abs(c.value) if c.value else 1.0
     with np.errstate(invalid="ignore"):
         d = (c.value - x) if c.op == ">=" else (x - c.value)
-    d = d + 1e-9 * max(scale, 1.0)
+    if c.name != "crossovers":            # a count needs no round-off allowance
+        d = d + 1e-9 * max(scale, 1.0)
     return np.where(np.isnan(d) | (d == np.inf), 1.0, np.minimum(np.maximum(d, 0.0) / scale, 1.0))
 
 
-def _band_worst(design: Design, values: dict, c: Constraint, nmodes: int) -> np.ndarray:
-    """Smallest exact net damping ratio of any flexible mode over BAND_POINTS frequencies of the band."""
-    if nmodes == 0:
+def _band_worst(design: Design, values: dict, c: Constraint, modes) -> np.ndarray:
+    """Smallest exact net damping ratio of the flexible modes ``modes``, each moved over BAND_POINTS
+    frequencies of the band."""
+    modes = list(modes)
+    if not modes:
         raise ConfigError("stable_band needs flexible modes", "--constraint")
     n = next(iter(values.values())).size
-    band = np.linspace(c.lo, c.hi, BAND_POINTS)
+    band = np.geomspace(c.lo, c.hi, BAND_POINTS)
     worst = np.full(n, np.inf)
-    for i in range(nmodes):
+    for i in modes:
         vals = {k: np.repeat(v, band.size) for k, v in values.items()}
         vals[f"flex_modes.{i}.frequency"] = np.tile(band, n)
         cols, _ = evaluate_batch(make_batch(design, vals, collect_invalid=True), net_only=True)
@@ -281,55 +301,99 @@ class TuneResult:
     raw: dict
     feasible: bool
     evaluations: int
+    at_bound: list = field(default_factory=list)     # per free key: "lower", "upper" or "" (within AT_BOUND)
 
     def failed_constraints(self) -> list[str]:
+        """Each constraint the result misses, with its value, its limit and the shortfall (enough digits
+        to see it)."""
         out = []
         m = self.after.metrics
         for c in self.constraints:
-            if c.name in ("phase_margin", "gain_margin", "crossover"):
-                v = float(m[c.name][0])
-                ok = v >= c.value if c.op == ">=" else v <= c.value
-                if not ok and c.name != "crossover" and not m["rigid_loop_stable"][0]:
-                    out.append(f"{c.name}: the rigid-body loop is unstable (needs {c.op} {c.value:g})")
-                elif not ok and c.name == "gain_margin":
-                    out.append(f"gain_margin = {v:.4g} dB (up {float(m['gain_margin_up'][0]):.4g}, down "
-                               f"{float(m['gain_margin_down'][0]):.4g}; needs both {c.op} {c.value:g})")
-                elif not ok:
-                    out.append(f"{c.name} = {v:.4g} (needs {c.op} {c.value:g})")
-            elif c.name == "stable_band":
+            if c.name == "stable_band":
                 v = float(m["stable_band_worst_damping"][0])
                 if v < BAND_MIN_DAMPING:
-                    out.append(f"a mode is not damped inside {c.describe()} (worst damping {100 * v:.3g} %, "
-                               f"needs {100 * BAND_MIN_DAMPING:g} %)")
+                    out.append(f"a mode is not damped inside {c.describe()}: worst damping {100 * v:.5g} %, needs "
+                               f"{100 * BAND_MIN_DAMPING:g} % (short by {100 * (BAND_MIN_DAMPING - v):.3g} %)")
+            elif c.name in m and margin_violation(c, m[c.name])[0] > 0:
+                v = float(m[c.name][0])
+                if c.name in ("phase_margin", "gain_margin") and not m["rigid_loop_stable"][0]:
+                    out.append(f"{c.name}: the rigid-body loop is unstable (needs {c.op} {c.value:g})")
+                elif not math.isfinite(v):
+                    out.append(f"{c.name}: none (needs {c.op} {c.value:.6g})")
+                elif c.name == "gain_margin":
+                    out.append(f"gain_margin = {v:.5g} dB (up {float(m['gain_margin_up'][0]):.5g}, down "
+                               f"{float(m['gain_margin_down'][0]):.5g}; needs both {c.op} {c.value:g}, short by "
+                               f"{abs(c.value - v):.3g} dB)")
+                else:
+                    out.append(f"{c.name} = {v:.6g} (needs {c.op} {c.value:.6g}, off by {abs(c.value - v):.3g})")
         if self.after.violation[0] > 0 and not out:
             out.append("the closed loop is unstable")
         return out
 
 
+CROSSOVER_NUTATION = 0.8   # default: the rigid-loop crossover at most this fraction of the nutation frequency
+CROSSOVER_MODE = 0.5       # ... and of the lowest flexible mode's
+
+
+def default_crossover_constraints(design: Design) -> list[Constraint]:
+    """``crossover <= 0.8 |s_o|`` (nutation, Eq. 12) and ``<= 0.5 omega_f`` (the lowest flexible mode):
+    the first-order interaction theory and the rigid-body margins assume the loop's bandwidth below
+    the modes; near them a tuner can trade margin it cannot see. Overridden by any ``crossover``
+    constraint."""
+    v = design.vehicle
+    limits = ([CROSSOVER_NUTATION * abs(v.s_o)] if v.has_nutation else []) + \
+        ([CROSSOVER_MODE * min(m.omega for m in v.flex_modes)] if v.flex_modes else [])
+    return [Constraint("crossover", "<=", min(limits))] if limits else []
+
+
+AT_BOUND = 0.01     # a result within 1 % of a bound (of the bound's value; of the range for a bound at 0)
+
+
+def at_bound(f: Free, x: float) -> str:
+    """``"lower"`` / ``"upper"`` when ``x`` is on or within :data:`AT_BOUND` of that bound, else ``""``."""
+    span = f.hi - f.lo
+    for side, b in (("lower", f.lo), ("upper", f.hi)):
+        tol = min(AT_BOUND * (abs(b) if b != 0 else span), 0.1 * span)    # a narrow range: a tenth of it
+        if abs(x - b) <= tol:
+            return side
+    return ""
+
+
 def tune(design: Design, free: list[Free], objective: str = "nutation", constraints=(), seed: int = 0,
-         maxiter: int = 60, popsize: int = 12, progress=None) -> TuneResult:
-    """Global (differential evolution) then local (Nelder-Mead) search; see the module docstring."""
-    if objective not in OBJECTIVES:
+         maxiter: int = 60, popsize: int = 12, progress=None, expand=None, band=None, extra=None,
+         x0=None, write=None, default_crossover: bool = True) -> TuneResult:
+    """Global (differential evolution) then local (Nelder-Mead) search; see the module docstring.
+
+    ``expand``, ``band`` and ``extra`` as in :func:`evaluate`; ``x0`` the starting values of the free
+    variables (default: the design's values of the free keys); ``write(raw, x)`` the configuration
+    table of the result (default: each free key set to its value, in the unit of the file). Without a
+    ``crossover`` constraint, ``default_crossover`` adds :func:`default_crossover_constraints`."""
+    if objective not in OBJECTIVES + ("band",):
         raise ConfigError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}", "--objective")
     if not free:
         raise ConfigError("give at least one --free KEY=LO:HI", "--free")
     if len({f.key for f in free}) != len(free):
         raise ConfigError("the same key is free twice", "--free")
     constraints = list(constraints)
-    params = design_parameters(design)
-    x0 = np.array([params.get(f.key, 0.0) for f in free])
+    if default_crossover and not any(c.name == "crossover" for c in constraints):
+        constraints += default_crossover_constraints(design)
+    if x0 is None:
+        params = design_parameters(design)
+        x0 = np.array([params.get(f.key, 0.0) for f in free])
+    x0 = np.asarray(x0, float)
+    kw = dict(expand=expand, band=band, extra=extra)
     lo = np.array([f.lo for f in free])
     hi = np.array([f.hi for f in free])
     log = (lo > 0) & (hi / np.where(lo > 0, lo, 1) > 10)          # search wide positive ranges in log space
     to_x = lambda u: np.where(log, np.exp(u), u)  # noqa: E731
     ulo, uhi = np.where(log, np.log(np.where(lo > 0, lo, 1)), lo), np.where(log, np.log(np.where(hi > 0, hi, 1)), hi)
-    before = evaluate(design, free, x0[None, :], objective, constraints)   # bad combinations fail here, early
+    before = evaluate(design, free, x0[None, :], objective, constraints, **kw)   # bad combinations fail here, early
     count = [0]
 
     def penalised(U):
         U = np.atleast_2d(U)
         count[0] += U.shape[0]
-        ev = evaluate(design, free, to_x(U), objective, constraints)
+        ev = evaluate(design, free, to_x(U), objective, constraints, **kw)
         return ev.objective + 10.0 * ev.violation
 
     def de_fun(Ut):                      # differential_evolution(vectorized=True) passes (n, S)
@@ -345,13 +409,16 @@ def tune(design: Design, free: list[Free], objective: str = "nutation", constrai
     if loc.fun <= res.fun:
         u = np.clip(loc.x, ulo, uhi)
     x = to_x(u)
-    after = evaluate(design, free, x[None, :], objective, constraints)
-    raw = design.raw
-    for f, val in zip(free, x):
-        raw = set_path(raw, f.key, _format_like(get_path(design.raw, f.key) if _has(design.raw, f.key) else None,
-                                               val, f.kind))
+    after = evaluate(design, free, x[None, :], objective, constraints, **kw)
+    if write is not None:
+        raw = write(design.raw, x)
+    else:
+        raw = design.raw
+        for f, val in zip(free, x):
+            raw = set_path(raw, f.key, _format_like(get_path(design.raw, f.key) if _has(design.raw, f.key) else None,
+                                                   val, f.kind))
     return TuneResult(free, x0, x, before, after, objective, constraints, raw, bool(after.violation[0] == 0),
-                      count[0])
+                      count[0], [at_bound(f, float(v)) for f, v in zip(free, x)])
 
 
 def _has(raw, key) -> bool:
@@ -377,37 +444,179 @@ def _format_like(original, x: float, kind: str):
     return float(x)
 
 
+FAMILIES = ("phase", "gain", "leadlag")
+CROSSOVER_RATIO = 1.25     # notch: every crossover within this ratio of the original's, both ways
+MAX_HF_GAIN_DB = 6.0       # leadlag family: largest gain the stage may add above the band
+ATTENUATION_DB = 6.0       # gain family: the least attenuation of the stage across the band
+
+
+@dataclass
+class NotchResult:
+    """A notch design: the family, the added stage (configuration table), its zeros and poles, the
+    tuning run behind it, and the design with the stage."""
+
+    family: str
+    stage: dict
+    zeros: list                 # [(frequency Hz, damping ratio)] of the upper half plane
+    poles: list
+    tune: TuneResult
+    design: Design
+    band: tuple
+    mode: int = 0
+
+
+def _stage_params(family: str, X: np.ndarray) -> dict:
+    """The stage's parameters (SI) from the search variables of ``family`` (columns of X)."""
+    if family == "leadlag":
+        return {"omega_num": X[:, 0], "zeta_num": X[:, 1], "omega_den": X[:, 2], "zeta_den": X[:, 3]}
+    w, zd, q = X[:, 0], X[:, 1], X[:, 2]
+    return {"omega": w, "zeta_num": q * zd, "zeta_den": zd}      # zeros less damped than poles: a notch
+
+
+def _stage_gain(stype: str, p: dict, w: np.ndarray) -> np.ndarray:
+    """|G_stage(j w)| (P, len(w)) of a population of stages."""
+    from .core.controller import horner, stage_coefficients
+
+    num, den = stage_coefficients(stype, {k: np.asarray(v, float)[:, None] for k, v in p.items()})
+    s = 1j * np.asarray(w, float)[None, :]
+    return np.abs(horner(num, s) / horner(den, s))
+
+
+def _roots_hz(coefs) -> list:
+    r = np.roots(np.asarray(coefs, float))
+    r = r[r.imag >= 0]
+    return [(float(abs(z) / (2 * math.pi)), float(-z.real / abs(z)) if abs(z) else 1.0) for z in r]
+
+
 def design_notch(design: Design, mode: int, band: tuple[float, float], constraints=(), seed: int = 0,
-                 progress=None) -> tuple[Design, TuneResult]:
-    """Append a biquad stage and tune it so mode ``mode`` is damped for every frequency in ``band`` (Hz),
-    keeping the rigid-body margins (constraints default to phase_margin>=30deg, gain_margin>=6dB and a
-    crossover at most 25 % above the original, so the notch leaves the loop's bandwidth alone)."""
+                 family: str = "phase", crossover_ratio: float = CROSSOVER_RATIO,
+                 max_hf_gain_db: float = MAX_HF_GAIN_DB, attenuation_db: float = ATTENUATION_DB,
+                 maxiter: int = 40, progress=None) -> NotchResult:
+    """Add a stage that damps mode ``mode`` over ``band`` (Hz), from a family an engineer recognises.
+
+    * ``phase``: a notch (s^2 + 2 z_n w s + w^2)/(s^2 + 2 z_d w s + w^2) with z_n = q z_d, q < 1: zeros
+      and poles at one frequency, the zeros less damped, gain 1 at 0 and infinity, at most 1
+      anywhere; its phase (lag below w, lead above) stabilises the mode. w within a factor 4 of the
+      band.
+    * ``gain``: the same notch with w inside the band and at least ``attenuation_db`` of attenuation
+      at every frequency of the band: the mode is stabilised by the loop's small gain there.
+    * ``leadlag``: a general biquad (lead or lag), only when asked; it may add at most
+      ``max_hf_gain_db`` of gain above the band.
+
+    The objective is the worst net damping ratio of the mode over the band (every band frequency,
+    structural damping included) and of every other mode at its own frequency. The default
+    constraints keep the loop: phase margin >= 30 deg at every crossover, gain margin >= 6 dB up and
+    down, no more gain crossovers than the original loop (one for an ordinary loop), and the crossover
+    within ``crossover_ratio`` of the original's both ways; ``constraints`` replace the margin defaults.
+    """
+    from .margins import rigid_loop_margins
+
     v = design.vehicle
+    if family not in FAMILIES:
+        raise ConfigError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}", "--family")
     if not 0 <= mode < len(v.flex_modes):
         raise ConfigError(f"no flexible mode {mode}; the configuration has {len(v.flex_modes)}", "--mode")
     lo, hi = band
     if not 0 < lo < hi:
         raise ConfigError("needs 0 < LO < HI", "--band")
     w_lo, w_hi = 2 * math.pi * lo, 2 * math.pi * hi
-    stages = list(design.raw["controller"].get("stages", []))
-    i = len(stages)
     wm = math.sqrt(w_lo * w_hi)
-    stages.append({"type": "biquad", "omega_num": wm, "zeta_num": 0.5, "omega_den": wm, "zeta_den": 0.5})
-    d2 = design_from_dict(set_path(design.raw, "controller.stages", stages), design.source)
-    key = f"controller.stages.{i}"
-    free = [Free(f"{key}.omega_num", "angular_rate", w_lo / 10, w_hi * 3),
-            Free(f"{key}.zeta_num", "dimensionless", 0.05, 1.5),
-            Free(f"{key}.omega_den", "angular_rate", w_lo / 10, w_hi * 3),
-            Free(f"{key}.zeta_den", "dimensionless", 0.05, 1.5)]
-    if not constraints:   # keep the rigid-body margins and, like the paper's notch, the bandwidth
-        from .margins import rigid_loop_margins
-        m0 = rigid_loop_margins(v.Izz_payload, design.controller)
-        constraints = [Constraint("phase_margin", ">=", 30.0), Constraint("gain_margin", ">=", 6.0),
-                       Constraint("crossover", "<=", 1.25 * m0.crossover_rad_s)]
-    cons = list(constraints)
-    cons.append(Constraint("stable_band", lo=lo, hi=hi))
-    r = tune(d2, free, "flex", cons, seed=seed, maxiter=40, progress=progress)
-    return design_from_dict(r.raw, design.source), r
+    stages = list(design.raw["controller"].get("stages", []))
+    key = f"controller.stages.{len(stages)}"
+    stype = "biquad" if family == "leadlag" else "notch"
+    if family == "leadlag":
+        free = [Free("omega_num", "angular_rate", w_lo / 10, w_hi * 3), Free("zeta_num", "dimensionless", 0.3, 1.5),
+                Free("omega_den", "angular_rate", w_lo / 10, w_hi * 3), Free("zeta_den", "dimensionless", 0.3, 1.5)]
+        x0 = [wm, 0.5, wm, 0.5]
+    else:
+        w_range = (w_lo, w_hi) if family == "gain" else (w_lo / 4, w_hi * 4)
+        free = [Free("omega", "angular_rate", *w_range), Free("zeta_den", "dimensionless", 0.05, 10.0),
+                Free("depth", "dimensionless", 0.01, 0.95)]
+        x0 = [wm, 0.5, 1.0]           # depth 1: the stage is 1, so "before" is the original loop
+    start = {k: float(x[0]) for k, x in _stage_params(family, np.array([x0])).items()}
+    d2 = design_from_dict(set_path(design.raw, "controller.stages", stages + [{"type": stype, **start}]), design.source)
+
+    def expand(X):
+        return {f"{key}.{k}": x for k, x in _stage_params(family, X).items()}
+
+    above = np.append(np.geomspace(w_hi, 1e4 * w_hi, 4096), 1e12 * w_hi)     # dense: a peak cannot hide
+    inside = 2 * math.pi * np.geomspace(lo, hi, BAND_POINTS)
+
+    def extra(values):
+        p = {k.rsplit(".", 1)[1]: values[k] for k in values if k.startswith(key + ".")}
+        out = {"hf_gain": 20 * np.log10(np.max(_stage_gain(stype, p, above), axis=1))}
+        if family == "gain":
+            out["band_gain"] = 20 * np.log10(np.max(_stage_gain(stype, p, inside), axis=1))
+        return out
+
+    m0 = rigid_loop_margins(v.Izz_payload, design.controller)
+    cons = list(constraints) or [Constraint("phase_margin", ">=", 30.0), Constraint("gain_margin", ">=", 6.0)]
+    names = {c.name for c in cons}
+    if "crossover" not in names and np.isfinite(m0.crossover_rad_s):
+        cons += [Constraint("crossover", "<=", crossover_ratio * m0.crossover_rad_s),
+                 Constraint("crossover", ">=", m0.crossover_rad_s / crossover_ratio)]
+    if "crossovers" not in names:
+        cons.append(Constraint("crossovers", "<=", float(max(1, len(m0.crossovers_rad_s)))))
+    cons.append(Constraint("band_worst_damping", ">=", BAND_MIN_DAMPING))    # the mode damped across the band
+    if family == "leadlag" and "hf_gain" not in names:
+        cons.append(Constraint("hf_gain", "<=", max_hf_gain_db))
+    if family == "gain" and "band_gain" not in names:
+        cons.append(Constraint("band_gain", "<=", -attenuation_db))
+
+    def write(raw, x):
+        p = {k: float(np.asarray(val)[0]) for k, val in _stage_params(family, x[None, :]).items()}
+        text = {k: (f"{val / (2 * math.pi):.6g} Hz" if k.startswith("omega") else float(f"{val:.6g}"))
+                for k, val in p.items()}
+        return set_path(raw, "controller.stages", stages + [{"type": stype, **text}])
+
+    r = tune(d2, free, "band", cons, seed=seed, maxiter=maxiter, progress=progress, expand=expand,
+             band=(mode, lo, hi), extra=extra, x0=x0, write=write, default_crossover=False)
+    tuned = design_from_dict(r.raw, design.source)
+    st = r.raw["controller"]["stages"][-1]
+    p = tuned.controller.stages[-1].params
+    from .core.controller import stage_coefficients
+    num, den = stage_coefficients(stype, p)
+    return NotchResult(family, st, _roots_hz(num), _roots_hz(den), r, tuned, (lo, hi), mode)
+
+
+def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult | None = None) -> dict:
+    """The ``tune --json`` / ``notch --json`` object: before and after (objective, margins, every
+    crossover), each free variable with its range and ``at_bound``, every constraint with its value
+    and limit, and for ``notch`` the added stage with its zeros and poles (Hz, damping ratio)."""
+    from .margins import rigid_loop_margins
+
+    def side(ev, d):
+        m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+        return {"objective": float(ev.objective[0]), "constraints_met": bool(ev.violation[0] == 0),
+                "metrics": {k: _num(v[0]) for k, v in ev.metrics.items()},
+                "crossovers_rad_s": list(m.crossovers_rad_s), "phase_margins_deg": list(m.phase_margins_deg),
+                "gain_margin_up_db": _num(m.gain_margin_up_db), "gain_margin_down_db": _num(m.gain_margin_down_db)}
+
+    out = {"objective": r.objective, "feasible": r.feasible, "evaluations": r.evaluations,
+           "before": side(r.before, before), "after": side(r.after, after),
+           "free": [{"key": f.key, "value": float(x), "start": float(x0), "lo": f.lo, "hi": f.hi,
+                     "at_bound": ab or None} for f, x, x0, ab in zip(r.free, r.x, r.x0, r.at_bound)],
+           "constraints": [_constraint_dict(c, r.after.metrics) for c in r.constraints],
+           "failed": r.failed_constraints()}
+    if notch is not None:
+        out["notch"] = {"family": notch.family, "stage": notch.stage, "band_hz": list(notch.band),
+                        "zeros_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.zeros],
+                        "poles_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.poles]}
+    return out
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _constraint_dict(c: Constraint, metrics: dict) -> dict:
+    if c.name in ("stable_band", "spin_rate"):
+        return {"constraint": c.describe()}
+    v = metrics.get(c.name)
+    value = None if v is None else _num(v[0])
+    met = bool(margin_violation(c, v)[0] == 0) if v is not None else None
+    return {"constraint": c.describe(), "name": c.name, "op": c.op, "limit": c.value, "value": value, "met": met}
 
 
 def stable_bands(design: Design, mode: int, f_lo: float, f_hi: float, n: int = 400) -> list[tuple[float, float]]:

@@ -178,15 +178,17 @@ def tune_table(d, r) -> str:
     from .design import _format_like
 
     rows = [("", "before", "after")]
-    for f, a, b in zip(r.free, r.x0, r.x):
+    for f, a, b, ab in zip(r.free, r.x0, r.x, r.at_bound):
         try:
             orig = get_path(d.raw, f.key)
         except DualSpinError:
             orig = None
-        rows.append((f.key, str(_format_like(orig, a, f.kind)), str(_format_like(orig, b, f.kind))))
+        mark = f" (AT {ab.upper()} BOUND)" if ab else ""
+        rows.append((f.key, str(_format_like(orig, a, f.kind)), str(_format_like(orig, b, f.kind)) + mark))
     label = {"nutation": "nutation tau_net (exact, worst case) [s]",
              "flex": "smallest flexible-mode damping (exact) [%]",
-             "all": "smallest damping ratio, all modes (exact) [%]"}[r.objective]
+             "all": "smallest damping ratio, all modes (exact) [%]",
+             "band": "worst damping over the band and of every mode (exact, net) [%]"}[r.objective]
     conv = (lambda o: f"{-1 / o:.5g}" if o < 0 else "unstable") if r.objective == "nutation" else \
         (lambda o: f"{-100 * o:.4g}")
     rows.append((label, conv(float(r.before.objective[0])), conv(float(r.after.objective[0]))))
@@ -196,5 +198,46 @@ def tune_table(d, r) -> str:
             s = 100 if unit == "%" else 1
             rows.append((f"{k} [{unit}]", f"{s * float(r.before.metrics[k][0]):.4g}", f"{s * float(r.after.metrics[k][0]):.4g}"))
     rows.append(("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no"))
+    out = _columns(rows) + "\n  constraints: " + ", ".join(c.describe() for c in r.constraints)
+    if any(r.at_bound):
+        out += ("\n  a free value on or within 1 % of its bound: the optimum may lie beyond the range; widen it "
+                "or accept the bound")
+    return out
+
+
+def _columns(rows) -> str:
     w = [max(len(x[i]) for x in rows) for i in range(3)]
     return "\n".join(f"  {a.ljust(w[0])}  {b.rjust(w[1])}  {c.rjust(w[2])}" for a, b, c in rows)
+
+
+def notch_table(d, n, before_bands, after_bands) -> str:
+    """``notch``'s report: the stage, its zeros and poles, and before / after side by side."""
+    from .margins import rigid_loop_margins
+
+    r = n.tune
+    lo, hi = n.band
+    st = n.stage
+    zp = lambda roots: ", ".join(f"{f:.4g} Hz (zeta {z:.3g})" for f, z in roots) or "none"  # noqa: E731
+    lines = [f"{d.name}: {n.family} notch for mode {n.mode} over {lo:g}-{hi:g} Hz",
+             f"  stage: {st['type']} " + ", ".join(f"{k} {v}" for k, v in st.items() if k != "type"),
+             f"  zeros {zp(n.zeros)}; poles {zp(n.poles)}"]
+    m0 = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+    m1 = rigid_loop_margins(n.design.vehicle.Izz_payload, n.design.controller)
+    cross = lambda m: ", ".join(f"{w:.4g}" for w in m.crossovers_rad_s) or "none"  # noqa: E731
+    pms = lambda m: ", ".join(f"{p:.1f}" for p in m.phase_margins_deg) or "-"  # noqa: E731
+    bw = lambda ev: f"{100 * float(ev.metrics['band_worst_damping'][0]):.4g}"  # noqa: E731
+    bands = lambda b: ", ".join(f"{a:.3g}-{c:.3g} Hz" for a, c in b) or "none"  # noqa: E731
+    rows = [("", "before", "after"),
+            (f"worst net damping over {lo:g}-{hi:g} Hz [%]", bw(r.before), bw(r.after)),
+            ("worst damping, band and every mode [%]", f"{-100 * float(r.before.objective[0]):.4g}",
+             f"{-100 * float(r.after.objective[0]):.4g}"),
+            ("gain crossovers [rad/s]", cross(m0), cross(m1)),
+            ("phase margins [deg]", pms(m0), pms(m1)),
+            ("gain margin up / down [dB]", f"{margin_text(m0.gain_margin_up_db, '')}/{margin_text(m0.gain_margin_down_db, '')}",
+             f"{margin_text(m1.gain_margin_up_db, '')}/{margin_text(m1.gain_margin_down_db, '')}"),
+            ("stage gain above the band, most [dB]", "-", f"{float(r.after.metrics['hf_gain'][0]):.3g}"),
+            (f"mode {n.mode} stable for frequencies", bands(before_bands), bands(after_bands)),
+            ("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no")]
+    lines.append(_columns(rows))
+    lines += [f"  constraint {c.describe()}" for c in r.constraints]
+    return "\n".join(lines)

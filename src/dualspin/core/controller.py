@@ -35,6 +35,9 @@ def stage_coefficients(stype: str, p: dict) -> tuple[list, list]:
         wn, zn, wd, zd = p["omega_num"], p["zeta_num"], p["omega_den"], p["zeta_den"]
         k = wd * wd / (wn * wn)
         return [k, k * 2 * zn * wn, k * wn * wn], [1.0, 2 * zd * wd, wd * wd]
+    if stype == "notch":
+        w, zn, zd = p["omega"], p["zeta_num"], p["zeta_den"]
+        return [1.0, 2 * zn * w, w * w], [1.0, 2 * zd * w, w * w]
     if stype == "tf":
         return list(p["num"]), list(p["den"])
     raise ValueError(f"unknown stage type {stype!r}")

@@ -1,0 +1,131 @@
+"""``notch`` designs a notch: the families' rules, the loop's guard rails, and the whole result.
+
+Each family is parameterised so that it cannot turn into something else (``phase`` and ``gain``:
+zeros and poles at one frequency with the zeros less damped, so the stage's gain is 1 at 0 and
+infinity and at most 1 anywhere; ``leadlag``: a general biquad with a cap on the gain it adds
+above the band). Every rule is checked here on the written configuration, independently of the
+tuner: by the stage's own frequency response and by ``analyze``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dualspin import analyze, load
+from dualspin.config import design_from_dict, set_path
+from dualspin.design import BAND_POINTS
+from dualspin.margins import rigid_loop_margins
+
+ORIGINAL_CROSSOVER = rigid_loop_margins(load("paper_pointing_no_notch").vehicle.Izz_payload,
+                                        load("paper_pointing_no_notch").controller).crossover_rad_s
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def _stage_response(stage, w):
+    from dualspin.compensators import stage_polynomials
+    num, den = stage_polynomials(stage.type, stage.params)
+    return np.abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w))
+
+
+@pytest.fixture(scope="module")
+def phase_notch(tmp_path_factory):
+    out = tmp_path_factory.mktemp("notch") / "n.toml"
+    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:14Hz", "--json", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout), load(out)
+
+
+def test_phase_notch_is_a_notch(phase_notch):
+    res, d = phase_notch
+    st = d.controller.stages[-1]
+    assert st.type == "notch"
+    assert st.params["zeta_num"] < st.params["zeta_den"]
+    w = np.geomspace(1e-4, 1e6, 20001)
+    g = _stage_response(st, w)
+    assert g[0] == pytest.approx(1.0, abs=1e-9) and g[-1] == pytest.approx(1.0, abs=1e-6)
+    assert np.all(g <= 1.0 + 1e-12)                         # a notch never adds gain
+    z, p = res["notch"]["zeros_hz"], res["notch"]["poles_hz"]
+    assert z[0]["frequency_hz"] == pytest.approx(st.params["omega"] / (2 * math.pi), rel=1e-9)
+    assert z[0]["damping_ratio"] == pytest.approx(st.params["zeta_num"], rel=1e-6)
+    assert all(q["damping_ratio"] > 0 for q in p)
+
+
+def test_phase_notch_keeps_the_loop_and_damps_the_band(phase_notch):
+    res, d = phase_notch
+    m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+    assert len(m.crossovers_rad_s) == 1                     # exactly one gain crossover, as the original
+    assert min(abs(x) for x in m.phase_margins_deg) >= 30.0 - 1e-6
+    assert min(m.gain_margin_up_db, m.gain_margin_down_db) >= 6.0 - 1e-6
+    assert ORIGINAL_CROSSOVER / 1.25 <= m.crossover_rad_s <= 1.25 * ORIGINAL_CROSSOVER
+    assert res["after"]["crossovers_rad_s"] == pytest.approx(list(m.crossovers_rad_s), rel=1e-9)
+    worst = math.inf
+    for f in np.geomspace(10.0, 14.0, BAND_POINTS):           # the band points the tuner used, by analyze
+        dd = design_from_dict(set_path(d.raw, "flex_modes.0.frequency", f"{float(f)!r} Hz"))
+        a = analyze(dd.vehicle, dd.controller)
+        assert a.flex_modes[0].stable and a.loop.closed_loop_stable, f
+        worst = min(worst, a.flex_modes[0].damping_ratio_net_exact)
+    assert worst == pytest.approx(res["after"]["metrics"]["band_worst_damping"], rel=1e-4)
+    assert res["feasible"] and all(c.get("met", True) for c in res["constraints"])
+
+
+def test_json_names_every_free_variable_and_constraint(phase_notch):
+    res, _ = phase_notch
+    assert [f["key"] for f in res["free"]] == ["omega", "zeta_den", "depth"]
+    assert all(set(f) >= {"value", "lo", "hi", "at_bound"} for f in res["free"])
+    names = {c.get("name") for c in res["constraints"]}
+    assert {"phase_margin", "gain_margin", "crossover", "crossovers", "band_worst_damping"} <= names
+    for c in res["constraints"]:
+        if "value" in c:
+            assert c["value"] is not None and "limit" in c
+
+
+def test_gain_family_attenuates_the_band(tmp_path):
+    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:14Hz", "--family", "gain", "--json")
+    res = json.loads(p.stdout) if p.stdout.strip() else None
+    assert res is not None, p.stderr
+    st = res["notch"]["stage"]
+    w0 = float(st["omega"].split()[0]) * 2 * math.pi
+    assert 2 * math.pi * 10 <= w0 * (1 + 1e-6) and w0 <= 2 * math.pi * 14 * (1 + 1e-6)   # centred in the band
+    d = design_from_dict(set_path(load("paper_pointing_no_notch").raw, "controller.stages",
+                                  load("paper_pointing_no_notch").raw["controller"]["stages"] + [st]))
+    g = _stage_response(d.controller.stages[-1], 2 * math.pi * np.geomspace(10, 14, BAND_POINTS))
+    assert 20 * np.log10(g.max()) <= -6.0 + 1e-6 or not res["feasible"]
+
+
+def test_leadlag_family_caps_the_gain_above_the_band(tmp_path):
+    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:30Hz", "--family", "leadlag", "--max-hf-gain", "12",
+             "--json")
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
+    st = res["notch"]["stage"]
+    d = design_from_dict(set_path(load("paper_pointing_no_notch").raw, "controller.stages",
+                                  load("paper_pointing_no_notch").raw["controller"]["stages"] + [st]))
+    g = _stage_response(d.controller.stages[-1], 2 * math.pi * np.geomspace(30, 30e3, 200))
+    assert 20 * np.log10(g.max()) <= 12.0 + 1e-3
+
+
+def test_infeasible_notch_says_which_constraint_binds_with_digits():
+    p = _cli("notch", "paper_pointing_no_notch", "--band", "20Hz:30Hz")
+    assert p.returncode == 2
+    line = p.stderr.strip().splitlines()[-1]
+    assert "off by" in line or "short by" in line
+    assert "needs" in line
+
+
+def test_tune_reports_a_bound(tmp_path):
+    """A gain range whose top is below the optimum: the result sits on the upper bound and says so."""
+    p = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:0.2", "--maxiter", "8", "--json")
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
+    assert res["free"][0]["at_bound"] == "upper"
+    t = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:0.2", "--maxiter", "8")
+    assert "(AT UPPER BOUND)" in t.stdout
