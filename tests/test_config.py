@@ -377,7 +377,7 @@ def test_zero_delay_is_allowed():
 
 def test_stage_constructor_rejects_unknown_type():
     with pytest.raises(ControllerError):
-        Stage("notch", {})
+        Stage("wobble", {})
 
 
 # --- Controller.from_system --------------------------------------------------------

@@ -425,3 +425,23 @@ def test_sampled_margins_against_z_roots(T, td):
     for margin, sign in ((m.gain_margin_up_db, 1), (m.gain_margin_down_db, -1)):
         assert _z_unstable(d, 10 ** (sign * (margin - STEP_DB) / 20)) == 0
         assert _z_unstable(d, 10 ** (sign * (margin + STEP_DB) / 20)) > 0
+
+
+@pytest.mark.parametrize("T", [0.1, 0.2])
+def test_digital_margins_against_python_control_on_the_discretised_loop(T):
+    """Example 1 with a digital controller: the discrete loop's crossovers, phase margins and gain
+    margins are python-control's ``stability_margins`` (``returnall``) of the same discretised loop
+    (Tustin controller, payload under the zero-order hold)."""
+    import control
+    from dualspin.sampled import rigid_loop_z, sampled_loop_margins
+    d = _sampled(T)
+    c, smp = d.controller, d.controller.sampling
+    m = sampled_loop_margins(d.vehicle.Izz_payload, c, smp)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(rigid_loop_z(d.vehicle.Izz_payload, c, smp), returnall=True)
+    keep = np.asarray(wgc) > 0
+    assert sorted(m.crossovers_rad_s) == pytest.approx(sorted(np.asarray(wgc)[keep]), rel=1e-6)
+    assert sorted(m.phase_margins_deg) == pytest.approx(sorted(np.asarray(pm)[keep]), abs=1e-4)
+    gm = np.asarray(gm)[np.asarray(wpc) > 0]
+    up, down = gm[gm > 1], gm[gm < 1]
+    assert m.gain_margin_up_db == pytest.approx(20 * np.log10(up.min()), abs=1e-4)
+    assert m.gain_margin_down_db == pytest.approx(-20 * np.log10(down.max()), abs=1e-4)

@@ -129,3 +129,30 @@ def test_tune_reports_a_bound(tmp_path):
     assert res["free"][0]["at_bound"] == "upper"
     t = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:0.2", "--maxiter", "8")
     assert "(AT UPPER BOUND)" in t.stdout
+
+
+def test_robust_tune_worst_case_is_where_analyze_says(tmp_path):
+    """``tune --over`` holds the objective over the box's corners and interior points; at the reported
+    worst case, ``analyze`` of the written design gives the reported objective, and no other corner
+    is worse."""
+    out = tmp_path / "robust.toml"
+    p = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:3", "--free", "controller.stages.0.tau=0.3:10",
+             "--over", "vehicle.spin_rate=60rpm:80rpm", "--over", "vehicle.Ixz_payload=20slug*ft**2:40slug*ft**2",
+             "--constraint", "phase_margin>=30deg", "--maxiter", "20", "--json", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
+    worst = res["after"]["worst_case"]
+    assert set(worst) == {"vehicle.spin_rate", "vehicle.Ixz_payload"}
+    d = load(out)
+
+    def rate_at(spin, ixz):
+        raw = set_path(set_path(d.raw, "vehicle.spin_rate", f"{spin!r} rad/s"), "vehicle.Ixz_payload", f"{ixz!r} kg*m**2")
+        dd = design_from_dict(raw)
+        return analyze(dd.vehicle, dd.controller).nutation.data["net_root_re"]
+
+    at_worst = rate_at(worst["vehicle.spin_rate"], worst["vehicle.Ixz_payload"])
+    assert at_worst == pytest.approx(res["after"]["objective"], rel=1e-6)
+    rpm, slug = 2 * math.pi / 60, 1.3558179483314004
+    for spin in (60 * rpm, 80 * rpm):
+        for ixz in (20 * slug, 40 * slug):
+            assert rate_at(spin, ixz) <= at_worst + 1e-12

@@ -361,8 +361,9 @@ def cmd_tune(args) -> int:
     cons = [parse_constraint(c) for c in args.constraint or []]
     _check_outputs(args, "output")
     t0 = time.perf_counter()
+    over = [parse_free(d, o, "--over") for o in args.over or []]
     with Progress(args.maxiter, "tune (global search)") as prog:
-        r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog)
+        r = tune(d, free, args.objective, cons, seed=args.seed, maxiter=args.maxiter, progress=prog, over=over)
     if args.json:
         from .config import design_from_dict
         from .design import result_dict
@@ -372,6 +373,9 @@ def cmd_tune(args) -> int:
         print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
               f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
         print(tune_table(d, r))
+        if over:
+            print("  worst case (after) at " + ", ".join(f"{k} = {v:.6g}" for k, v in r.after.worst_case().items())
+                  + " (SI)")
     return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint", args.json)
 
 
@@ -393,7 +397,7 @@ def cmd_notch(args) -> int:
     from .output import dumps
     from .textout import notch_table
     from .config import load
-    from .design import design_notch, parse_constraint, result_dict, stable_bands
+    from .design import design_notch, parse_constraint, parse_free, result_dict, stable_bands
     from .progress import Progress
     from .units import cli_quantity
 
@@ -413,12 +417,13 @@ def cmd_notch(args) -> int:
     if not 0 <= args.mode < len(d.vehicle.flex_modes):
         raise DualSpinError(f"no flexible mode {args.mode}; the configuration has {len(d.vehicle.flex_modes)}",
                             "--mode")
+    over = [parse_free(d, o, "--over") for o in args.over or []]
     _check_outputs(args, "output")
     f_lo, f_hi = min(lo / 3, 1.0), max(3 * hi, 100.0)
     with Progress(40, "notch (global search)") as prog:
         n = design_notch(d, args.mode, (lo, hi), cons, seed=args.seed, family=args.family,
                          crossover_ratio=args.crossover_ratio, max_hf_gain_db=args.max_hf_gain,
-                         attenuation_db=args.attenuation, progress=prog)
+                         attenuation_db=args.attenuation, progress=prog, over=over)
     if args.json:
         print(dumps(result_dict(n.tune, d, n.design, n)))
     else:
@@ -565,6 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--seed", type=_seed("--seed"), default=0)
     tu.add_argument("--maxiter", type=_positive_int("--maxiter"), default=60, help="global-search generations")
     tu.add_argument("--json", action="store_true", help="print the whole result as JSON")
+    tu.add_argument("--over", action="append", metavar="KEY=LO:HI",
+                    help="an uncertain key and its range with units (repeatable): the objective and every "
+                         "constraint hold at the worst of the box's corners and 4 interior points")
     tu.set_defaults(func=cmd_tune)
 
     no = sub.add_parser("notch", help="design a notch stage that damps one mode over a frequency band",
@@ -590,6 +598,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="loop constraints replacing the default margins (phase_margin>=30deg, gain_margin>=6dB)")
     no.add_argument("-o", "--output", metavar="F", type=_path("-o"), help="write the configuration with the notch")
     no.add_argument("--json", action="store_true", help="print the whole result as JSON")
+    no.add_argument("--over", action="append", metavar="KEY=LO:HI",
+                    help="an uncertain key and its range with units (repeatable): the objective and every "
+                         "constraint hold at the worst of the box's corners and 4 interior points")
     no.add_argument("--seed", type=_seed("--seed"), default=0)
     no.set_defaults(func=cmd_notch)
 

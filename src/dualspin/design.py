@@ -61,11 +61,11 @@ class Free:
     hi: float
 
 
-def parse_free(design: Design, text: str) -> Free:
-    """``KEY=LO:HI`` with units."""
+def parse_free(design: Design, text: str, option: str = "--free") -> Free:
+    """``KEY=LO:HI`` with units (a free key of ``tune``, or an uncertain key of ``--over``)."""
     m = re.match(r"^\s*([^=\s]+)\s*=\s*([^:]+):([^:]+)\s*$", text)
     if not m:
-        raise ConfigError(f"--free {shorten(text)}: expected KEY=LO:HI (e.g. controller.gain=0.1:3)", "--free")
+        raise ConfigError(f"{option} {shorten(text)}: expected KEY=LO:HI (e.g. controller.gain=0.1:3)", option)
     key, a, b = m.groups()
     kind = parameter_kind(design, key)
     if kind == "dimensionless" and key.split(".")[-1] in ("num", "den"):
@@ -75,7 +75,7 @@ def parse_free(design: Design, text: str) -> Free:
         # the paper's gains are in ft lbf/deg; a bare range for the gain is read in the unit of the file
         lo, hi = (check_range(_in_file_unit(design, key, float(x)), key, kind, x.strip()) for x in (a, b))
     if not lo < hi:
-        raise ConfigError(f"--free {shorten(text)}: LO must be below HI", key)
+        raise ConfigError(f"{option} {shorten(text)}: LO must be below HI", key)
     return Free(key, kind, lo, hi)
 
 
@@ -164,10 +164,45 @@ class Evaluation:
     objective: np.ndarray
     violation: np.ndarray            # 0 where every constraint holds (normalised sum)
     metrics: dict = field(default_factory=dict)
+    scenarios: dict = field(default_factory=dict)   # the uncertain parameters' grid (key -> (K,) SI)
+
+    def worst_case(self, i: int = 0) -> dict:
+        """The uncertain parameters (SI) at which member ``i`` is worst (objective plus violation)."""
+        if not self.scenarios:
+            return {}
+        k = int(self.metrics["worst_scenario"][i])
+        return {key: float(v[k]) for key, v in self.scenarios.items()}
+
+
+OVER_INTERIOR = 4           # interior points of an --over box, besides its corners (Sobol, fixed)
+
+
+def scenarios(constraints, over=()) -> dict:
+    """The uncertain parameters each design is judged at: the ``spin_rate`` constraint's
+    :data:`SPIN_POINTS` rates, and for ``--over`` boxes every corner and :data:`OVER_INTERIOR`
+    interior points (a scrambled-free Sobol sequence, so a run is reproducible); key -> (K,) SI."""
+    out: dict = {}
+    spins = [c for c in constraints if c.name == "spin_rate"]
+    over = list(over)
+    if spins and not any(o.key == "vehicle.spin_rate" for o in over):
+        out["vehicle.spin_rate"] = np.linspace(spins[0].lo, spins[0].hi, SPIN_POINTS)
+    if over:
+        from scipy.stats import qmc
+        k = len(over)
+        corners = np.array(np.meshgrid(*[[0.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
+        inner = qmc.Sobol(k, scramble=False).random(OVER_INTERIOR + 1)[1:] if OVER_INTERIOR else np.zeros((0, k))
+        u = np.vstack([corners, inner])
+        box = {o.key: o.lo + u[:, j] * (o.hi - o.lo) for j, o in enumerate(over)}
+        if out:                                   # both: every spin rate at every point of the box
+            n_s, n_b = out["vehicle.spin_rate"].size, u.shape[0]
+            box = {kk: np.repeat(v, n_s) for kk, v in box.items()}
+            out = {"vehicle.spin_rate": np.tile(out["vehicle.spin_rate"], n_b)}
+        out.update(box)
+    return out
 
 
 def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
-             constraints: list[Constraint], expand=None, band=None, extra=None) -> Evaluation:
+             constraints: list[Constraint], expand=None, band=None, extra=None, over=()) -> Evaluation:
     """Objective and constraint violations for the population X (P, len(free)), vectorised.
 
     ``expand(X)``: the configuration keys' SI values of the population (default: each free key its
@@ -176,13 +211,12 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     metrics (dict of arrays) that constraints may name."""
     X = np.atleast_2d(X)
     P = X.shape[0]
-    spins = [c for c in constraints if c.name == "spin_rate"]
-    spin_grid = np.linspace(spins[0].lo, spins[0].hi, SPIN_POINTS) if spins else None
-    K = spin_grid.size if spin_grid is not None else 1
+    grid = scenarios(constraints, over)
+    K = next(iter(grid.values())).size if grid else 1
     base = expand(X) if expand is not None else {f.key: X[:, j] for j, f in enumerate(free)}
     values = {k: np.repeat(np.asarray(v, float), K) for k, v in base.items()}
-    if spin_grid is not None:
-        values["vehicle.spin_rate"] = np.tile(spin_grid, P)
+    for k, g in grid.items():
+        values[k] = np.tile(g, P)
     b = make_batch(design, values, n=P * K, collect_invalid=True)
     bad = ~np.broadcast_to(b.valid, (P * K,))
     cols, _ = evaluate_batch(b, net_only=True)         # the results table's net columns
@@ -222,13 +256,18 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
             # every mode damped by at least BAND_MIN_DAMPING anywhere in the band
             viol = viol + np.maximum(BAND_MIN_DAMPING - worst, 0) * 100 + np.where(np.isfinite(worst), 0.0, 1.0)
     obj = np.where(np.isfinite(obj), obj, 1e3)
-    # worst case over the spin-rate range
+    # worst case over the uncertain parameters (spin-rate range, --over boxes)
+    score = (obj + 10.0 * viol).reshape(P, K)
+    worst = np.argmax(score, axis=1)
     obj = obj.reshape(P, K).max(axis=1)
     viol = viol.reshape(P, K).max(axis=1)
-    worst_is_max = ("crossover", "crossovers", "hf_gain", "band_gain")
+    metrics["worst_scenario"] = np.repeat(worst, K)
+    worst_is_max = ("crossover", "crossovers", "hf_gain", "band_gain", "worst_scenario")
     metrics = {k: np.asarray(v, float).reshape(P, K).max(axis=1) if k in worst_is_max
                else np.asarray(v, float).reshape(P, K).min(axis=1) for k, v in metrics.items()}
-    return Evaluation(obj, viol, metrics)
+    ev = Evaluation(obj, viol, metrics)
+    ev.scenarios = grid
+    return ev
 
 
 def loop_margin_metrics(m) -> dict:
@@ -361,10 +400,11 @@ def at_bound(f: Free, x: float) -> str:
 
 def tune(design: Design, free: list[Free], objective: str = "nutation", constraints=(), seed: int = 0,
          maxiter: int = 60, popsize: int = 12, progress=None, expand=None, band=None, extra=None,
-         x0=None, write=None, default_crossover: bool = True) -> TuneResult:
+         x0=None, write=None, default_crossover: bool = True, over=()) -> TuneResult:
     """Global (differential evolution) then local (Nelder-Mead) search; see the module docstring.
 
-    ``expand``, ``band`` and ``extra`` as in :func:`evaluate`; ``x0`` the starting values of the free
+    ``expand``, ``band``, ``extra`` and ``over`` (:class:`Free` boxes of uncertain keys: objective and
+    constraints hold at the worst of :func:`scenarios`) as in :func:`evaluate`; ``x0`` the starting values of the free
     variables (default: the design's values of the free keys); ``write(raw, x)`` the configuration
     table of the result (default: each free key set to its value, in the unit of the file). Without a
     ``crossover`` constraint, ``default_crossover`` adds :func:`default_crossover_constraints`."""
@@ -381,7 +421,7 @@ def tune(design: Design, free: list[Free], objective: str = "nutation", constrai
         params = design_parameters(design)
         x0 = np.array([params.get(f.key, 0.0) for f in free])
     x0 = np.asarray(x0, float)
-    kw = dict(expand=expand, band=band, extra=extra)
+    kw = dict(expand=expand, band=band, extra=extra, over=tuple(over))
     lo = np.array([f.lo for f in free])
     hi = np.array([f.hi for f in free])
     log = (lo > 0) & (hi / np.where(lo > 0, lo, 1) > 10)          # search wide positive ranges in log space
@@ -491,7 +531,7 @@ def _roots_hz(coefs) -> list:
 def design_notch(design: Design, mode: int, band: tuple[float, float], constraints=(), seed: int = 0,
                  family: str = "phase", crossover_ratio: float = CROSSOVER_RATIO,
                  max_hf_gain_db: float = MAX_HF_GAIN_DB, attenuation_db: float = ATTENUATION_DB,
-                 maxiter: int = 40, progress=None) -> NotchResult:
+                 maxiter: int = 40, progress=None, over=()) -> NotchResult:
     """Add a stage that damps mode ``mode`` over ``band`` (Hz), from a family an engineer recognises.
 
     * ``phase``: a notch (s^2 + 2 z_n w s + w^2)/(s^2 + 2 z_d w s + w^2) with z_n = q z_d, q < 1: zeros
@@ -570,7 +610,7 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
         return set_path(raw, "controller.stages", stages + [{"type": stype, **text}])
 
     r = tune(d2, free, "band", cons, seed=seed, maxiter=maxiter, progress=progress, expand=expand,
-             band=(mode, lo, hi), extra=extra, x0=x0, write=write, default_crossover=False)
+             band=(mode, lo, hi), extra=extra, x0=x0, write=write, default_crossover=False, over=over)
     tuned = design_from_dict(r.raw, design.source)
     st = r.raw["controller"]["stages"][-1]
     p = tuned.controller.stages[-1].params
@@ -588,7 +628,8 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
     def side(ev, d):
         m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
         return {"objective": float(ev.objective[0]), "constraints_met": bool(ev.violation[0] == 0),
-                "metrics": {k: _num(v[0]) for k, v in ev.metrics.items()},
+                "worst_case": ev.worst_case() or None,
+                "metrics": {k: _num(v[0]) for k, v in ev.metrics.items() if k != "worst_scenario"},
                 "crossovers_rad_s": list(m.crossovers_rad_s), "phase_margins_deg": list(m.phase_margins_deg),
                 "gain_margin_up_db": _num(m.gain_margin_up_db), "gain_margin_down_db": _num(m.gain_margin_down_db)}
 
