@@ -89,16 +89,23 @@ def test_json_names_every_free_variable_and_constraint(phase_notch):
 
 
 def test_gain_family_attenuates_the_band(tmp_path):
-    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:14Hz", "--family", "gain", "--json")
-    res = json.loads(p.stdout) if p.stdout.strip() else None
-    assert res is not None, p.stderr
+    """Gain stabilisation needs structural damping to keep (an attenuated loop leaves the mode at its
+    own damping): example 2 without its notch, with zeta = 0.5 %, over 25-40 Hz."""
+    from dualspin.config import to_toml
+    raw = set_path(load("paper_pointing_no_notch").raw, "flex_modes.0.zeta", 0.005)
+    f = tmp_path / "damped.toml"
+    f.write_text(to_toml(raw))
+    p = _cli("notch", str(f), "--band", "25Hz:40Hz", "--family", "gain", "--json")
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
     st = res["notch"]["stage"]
-    w0 = float(st["omega"].split()[0]) * 2 * math.pi
-    assert 2 * math.pi * 10 <= w0 * (1 + 1e-6) and w0 <= 2 * math.pi * 14 * (1 + 1e-6)   # centred in the band
-    d = design_from_dict(set_path(load("paper_pointing_no_notch").raw, "controller.stages",
-                                  load("paper_pointing_no_notch").raw["controller"]["stages"] + [st]))
-    g = _stage_response(d.controller.stages[-1], 2 * math.pi * np.geomspace(10, 14, BAND_POINTS))
-    assert 20 * np.log10(g.max()) <= -6.0 + 1e-6 or not res["feasible"]
+    assert st["type"] == "notch"
+    d = design_from_dict(set_path(raw, "controller.stages", raw["controller"]["stages"] + [st]))
+    stage = d.controller.stages[-1]
+    assert 2 * math.pi * 25 <= stage.params["omega"] * (1 + 1e-6) <= 2 * math.pi * 40 * (1 + 1e-6)   # in the band
+    g = _stage_response(stage, 2 * math.pi * np.geomspace(25, 40, BAND_POINTS))
+    assert 20 * np.log10(g.max()) <= -6.0 + 1e-4                  # attenuated across the band
+    assert res["after"]["metrics"]["band_worst_damping"] > 0.002
 
 
 def test_leadlag_family_caps_the_gain_above_the_band(tmp_path):

@@ -370,6 +370,7 @@ def cmd_tune(args) -> int:
         from .output import dumps
         print(dumps(result_dict(r, d, design_from_dict(r.raw, d.source))))
     else:
+        _design_warnings(d)
         print(f"{d.name}: tuned {', '.join(f.key for f in free)} for '{args.objective}' "
               f"({r.evaluations} designs evaluated, {time.perf_counter() - t0:.1f} s)")
         print(tune_table(d, r))
@@ -377,6 +378,12 @@ def cmd_tune(args) -> int:
             print("  worst case (after) at " + ", ".join(f"{k} = {v:.6g}" for k, v in r.after.worst_case().items())
                   + " (SI)")
     return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint", args.json)
+
+
+def _design_warnings(d) -> None:
+    from .design import design_warnings
+    for w in design_warnings(d):
+        print(f"dualspin: warning: {w}", file=sys.stderr)
 
 
 def _write_design(r, raw: dict, output, header: str, key: str, json_out: bool = False) -> int:
@@ -427,6 +434,7 @@ def cmd_notch(args) -> int:
     if args.json:
         print(dumps(result_dict(n.tune, d, n.design, n)))
     else:
+        _design_warnings(d)
         before = stable_bands(d, args.mode, f_lo, f_hi)
         after = stable_bands(n.design, args.mode, f_lo, f_hi)
         print(notch_table(d, n, before, after))

@@ -190,7 +190,8 @@ def scenarios(constraints, over=()) -> dict:
         from scipy.stats import qmc
         k = len(over)
         corners = np.array(np.meshgrid(*[[0.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
-        inner = qmc.Sobol(k, scramble=False).random(OVER_INTERIOR + 1)[1:] if OVER_INTERIOR else np.zeros((0, k))
+        # the first 8 points of the unscrambled sequence (a power of 2), without the corner at 0
+        inner = qmc.Sobol(k, scramble=False).random_base2(3)[1:1 + OVER_INTERIOR]
         u = np.vstack([corners, inner])
         box = {o.key: o.lo + u[:, j] * (o.hi - o.lo) for j, o in enumerate(over)}
         if out:                                   # both: every spin rate at every point of the box
@@ -364,7 +365,9 @@ class TuneResult:
                                f"{float(m['gain_margin_down'][0]):.5g}; needs both {c.op} {c.value:g}, short by "
                                f"{abs(c.value - v):.3g} dB)")
                 else:
-                    out.append(f"{c.name} = {v:.6g} (needs {c.op} {c.value:.6g}, off by {abs(c.value - v):.3g})")
+                    off = abs(c.value - v)
+                    digits = max(6, int(math.ceil(math.log10(max(abs(v), 1e-300) / max(off, 1e-300)))) + 2)
+                    out.append(f"{c.name} = {v:.{min(digits, 17)}g} (needs {c.op} {c.value:.6g}, off by {off:.3g})")
         if self.after.violation[0] > 0 and not out:
             out.append("the closed loop is unstable")
         return out
@@ -634,6 +637,7 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
                 "gain_margin_up_db": _num(m.gain_margin_up_db), "gain_margin_down_db": _num(m.gain_margin_down_db)}
 
     out = {"objective": r.objective, "feasible": r.feasible, "evaluations": r.evaluations,
+           "warnings": design_warnings(before),
            "before": side(r.before, before), "after": side(r.after, after),
            "free": [{"key": f.key, "value": float(x), "start": float(x0), "lo": f.lo, "hi": f.hi,
                      "at_bound": ab or None} for f, x, x0, ab in zip(r.free, r.x, r.x0, r.at_bound)],
@@ -644,6 +648,15 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
                         "zeros_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.zeros],
                         "poles_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.poles]}
     return out
+
+
+def design_warnings(design: Design) -> list[str]:
+    """What a reviewer must know about a tuning run's constraints."""
+    if design.controller.sampling is not None:
+        return [f"the controller is digital (T = {design.controller.sampling.sample_time:g} s): the loop constraints "
+                "and the objective use the continuous equivalent; check the digital loop's margins and z-domain "
+                "roots with analyze (its sampled section)"]
+    return []
 
 
 def _num(x):

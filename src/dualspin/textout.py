@@ -220,7 +220,10 @@ def notch_table(d, n, before_bands, after_bands) -> str:
     zp = lambda roots: ", ".join(f"{f:.4g} Hz (zeta {z:.3g})" for f, z in roots) or "none"  # noqa: E731
     lines = [f"{d.name}: {n.family} notch for mode {n.mode} over {lo:g}-{hi:g} Hz",
              f"  stage: {st['type']} " + ", ".join(f"{k} {v}" for k, v in st.items() if k != "type"),
-             f"  zeros {zp(n.zeros)}; poles {zp(n.poles)}"]
+             f"  zeros {zp(n.zeros)}; poles {zp(n.poles)}",
+             "  search: " + ", ".join(f"{f.key} {x:.4g}" + (f" (AT {ab.upper()} BOUND {f.lo if ab == 'lower' else f.hi:.4g})"
+                                                          if ab else "")
+                                     for f, x, ab in zip(r.free, r.x, r.at_bound))]
     m0 = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
     m1 = rigid_loop_margins(n.design.vehicle.Izz_payload, n.design.controller)
     cross = lambda m: ", ".join(f"{w:.4g}" for w in m.crossovers_rad_s) or "none"  # noqa: E731
