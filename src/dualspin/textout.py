@@ -210,6 +210,16 @@ def _columns(rows) -> str:
     return "\n".join(f"  {a.ljust(w[0])}  {b.rjust(w[1])}  {c.rjust(w[2])}" for a, b, c in rows)
 
 
+_UNIT = {"angular_rate": " rad/s", "time": " s"}
+
+
+def _search_item(f, x: float, ab: str) -> str:
+    """A search variable's value, with the bound it sits on."""
+    unit = _UNIT.get(f.kind, "")
+    bound = f" (AT {ab.upper()} BOUND {f.lo if ab == 'lower' else f.hi:.4g}{unit})" if ab else ""
+    return f"{f.key} {x:.4g}{unit}{bound}"
+
+
 def notch_table(d, n, before_bands, after_bands) -> str:
     """``notch``'s report: the stage, its zeros and poles, and before / after side by side."""
     from .margins import rigid_loop_margins
@@ -221,9 +231,7 @@ def notch_table(d, n, before_bands, after_bands) -> str:
     lines = [f"{d.name}: {n.family} notch for mode {n.mode} over {lo:g}-{hi:g} Hz",
              f"  stage: {st['type']} " + ", ".join(f"{k} {v}" for k, v in st.items() if k != "type"),
              f"  zeros {zp(n.zeros)}; poles {zp(n.poles)}",
-             "  search: " + ", ".join(f"{f.key} {x:.4g}" + (f" (AT {ab.upper()} BOUND {f.lo if ab == 'lower' else f.hi:.4g})"
-                                                          if ab else "")
-                                     for f, x, ab in zip(r.free, r.x, r.at_bound))]
+             "  search: " + ", ".join(_search_item(f, x, ab) for f, x, ab in zip(r.free, r.x, r.at_bound))]
     m0 = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
     m1 = rigid_loop_margins(n.design.vehicle.Izz_payload, n.design.controller)
     cross = lambda m: ", ".join(f"{w:.4g}" for w in m.crossovers_rad_s) or "none"  # noqa: E731
