@@ -427,6 +427,7 @@ def test_sampled_margins_against_z_roots(T, td):
         assert _z_unstable(d, 10 ** (sign * (margin + STEP_DB) / 20)) > 0
 
 
+@pytest.mark.filterwarnings("ignore:stability_margins. Falling back:UserWarning")   # python-control's own note
 @pytest.mark.parametrize("T", [0.1, 0.2])
 def test_digital_margins_against_python_control_on_the_discretised_loop(T):
     """Example 1 with a digital controller: the discrete loop's crossovers, phase margins and gain
