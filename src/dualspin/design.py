@@ -24,8 +24,19 @@ crossover is at least X in magnitude (the smallest phase change of either sign
 that destabilises there); ``crossover`` is python-control's crossover (of the
 phase margin smallest in magnitude). An unstable rigid loop meets no margin
 constraint. The population is evaluated by
-:func:`~dualspin.core.margins.batch_margins` (:func:`loop_margin_metrics`).
-:func:`design_notch` adds a biquad stage and tunes it for one mode over a band.
+:func:`~dualspin.core.margins.batch_margins` (:func:`loop_margin_metrics`). Without a
+``crossover`` constraint, :func:`default_crossover_constraints` keeps the loop's bandwidth below
+the modes. ``over`` boxes of uncertain keys make a design robust: objective and constraints at
+the worst of the box's corners and interior points (:func:`scenarios`), the worst case reported.
+A result on or within 1 % of a free key's bound is marked (:func:`at_bound`).
+
+:func:`design_notch` adds a stage from one of :data:`FAMILIES` (a notch placed for its phase, a
+notch attenuating the band, or a lead/lag biquad only when asked) and tunes it for the worst net
+damping of one mode over a band, with guard rails on the loop (see its docstring).
+:func:`result_dict` is the ``--json`` object of both commands.
+
+The loop constraints are those of the continuous loop; with a digital controller the run says so
+(:func:`design_warnings`), and the digital loop's margins are ``analyze``'s ``sampled.loop``.
 """
 
 from __future__ import annotations
