@@ -340,6 +340,12 @@ def fit_noise(opt: SimOptions) -> float:
 DIVERGED = 1e12      # growth of the motion past which a run is cut (the model is meaningless beyond)
 
 
+def _diverged(t_end: float, growth: float) -> str:
+    """The warning of a run cut where its motion diverged."""
+    return (f"the motion diverged (the closed loop simulated is unstable): the record ends at t = {t_end:.4g} s, "
+            f"where it had grown {growth:.2g}-fold")
+
+
 def _end_at_divergence(res: SimResult) -> None:
     """Cut the record of an unstable run where its motion (body rates and modal coordinates) has grown
     :data:`DIVERGED`-fold or stopped being finite, with a warning: an exponential that runs on to
@@ -356,8 +362,7 @@ def _end_at_divergence(res: SimResult) -> None:
         a = getattr(res, name)
         if a is not None:
             setattr(res, name, a[:j])
-    res.warnings.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
-                        f"t = {res.t[-1]:.4g} s, where it had grown {DIVERGED:.0e}-fold")
+    res.warnings.append(_diverged(res.t[-1], DIVERGED))
 
 
 def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> SimResult:
@@ -550,8 +555,7 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
         u_prev = u
         if not np.max(np.abs(X[k + 1, :n])) <= DIVERGED * size0:     # an unstable loop: stop, before overflow
             end = k + 1
-            notes.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
-                         f"t = {end * T:.4g} s, where it had grown {DIVERGED:.0e}-fold")
+            notes.append(_diverged(end * T, DIVERGED))
             break
     X, torque = X[:end + 1], torque[:end + 1]
     torque[-1] = torque[-2] if end else 0.0
@@ -663,8 +667,7 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
                 y = seg[-1]
         if not ok or not np.all(np.isfinite(y)) or motion(y) > DIVERGED * size0:
             t, Y = t[:k + 1], Y[:k + 1]          # an unstable loop: the record ends at the last sample
-            notes.append(f"the motion diverged (the closed loop simulated is unstable): the record ends at "
-                         f"t = {t[-1]:.4g} s, where it had grown {motion(Y[-1]) / size0:.2g}-fold")
+            notes.append(_diverged(t[-1], motion(Y[-1]) / size0))
             break
         Y[k + 1] = y
         u_prev = u

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controller import horner
-from .plant import MODELS, PlantParams, dipoles, polynomial_matrix
+from .plant import MODELS, PlantParams, polynomial_matrix
 
 
 @dataclass
@@ -101,16 +101,15 @@ def _scaled_dipoles(p: PlantParams, exclude=None):
     (m, ...) for s^2, s, 1. Phi is scaled by a constant, its roots and W/S are unchanged, and the
     products over hundreds of modes stay in range."""
     ws, cs = [], []
+    k_nut, k_flex = _dipole_scales(p)
     if p.nutation:
-        sig, r = np.asarray(p.sigma, float), np.asarray(p.r, float)
-        k = sig * sig + np.asarray(p.omega_n, float) ** 2
-        k = np.where(k > 0, k, 1.0)
+        sig, r, k = np.asarray(p.sigma, float), np.asarray(p.r, float), k_nut
         ws.append((1.0 / k, 2 * sig / k, np.ones_like(k)))
         cs.append((r / k, r * sig / k, np.zeros_like(k)))
     if len(p.delta2):
         w, z, rho = (np.asarray(x, float) for x in (p.omega_f, p.zeta, p.rho))
-        ws.append((1.0 / (w * w), 2 * z / w, np.ones_like(w)))
-        cs.append((rho / (w * w), np.zeros_like(w), np.zeros_like(w)))
+        ws.append((1.0 / k_flex, 2 * z * w / k_flex, np.ones_like(w)))
+        cs.append((rho / k_flex, np.zeros_like(w), np.zeros_like(w)))
     if not ws:
         empty = [np.zeros((0,) + np.shape(p.Izz))] * 3
         return empty, empty
@@ -209,10 +208,13 @@ def _product(w, wd):
     return bv[-1], bd[-1]
 
 
-def _dipole_scale(d):
-    """The constant coefficient of a dipole's w (omega^2, or sigma^2 + omega_n^2), 1 where it is not positive."""
-    c = np.asarray(d.w[-1], float)
-    return np.where(c > 0, c, 1.0)
+def _dipole_scales(p: PlantParams):
+    """The constant coefficients of the dipoles' w, by which both evaluations of Phi divide them:
+    (sigma^2 + omega_n^2 of nutation, or None; omega_i^2 of each flexible mode, (m, ...)), 1 where
+    not positive."""
+    pos = lambda c: np.where(c > 0, c, 1.0)  # noqa: E731
+    k_nut = pos(np.asarray(p.sigma, float) ** 2 + np.asarray(p.omega_n, float) ** 2) if p.nutation else None
+    return k_nut, pos(np.asarray(p.omega_f, float) ** 2)
 
 
 def uses_matrix(b: Batch, model="coupled", passive=False) -> bool:
@@ -264,13 +266,13 @@ def characteristic_matrix(b: Batch, s, eps=1.0, passive=False) -> Dual:
     dP[..., iz, iz] += Nd
     # the same constant scaling as the dipole form: each mode row by 1/omega_i^2, the nutation
     # block by its dipole's constant coefficient (the determinant is linear in each row)
-    for i, d in enumerate(dipoles(p)[1 if p.nutation else 0:]):
-        j = iz + 1 + i
-        k = np.asarray(_dipole_scale(d))[..., None]
-        P[..., j, :] /= k
-        dP[..., j, :] /= k
+    k_nut, k_flex = _dipole_scales(p)
+    for i in range(len(p.delta2)):
+        k = np.asarray(k_flex[i])[..., None]
+        P[..., iz + 1 + i, :] /= k
+        dP[..., iz + 1 + i, :] /= k
     det, ddet = det_dual(P, dP)
-    scale = p.Ixx * p.Iyy * _dipole_scale(dipoles(p)[0]) if p.nutation else 1.0
+    scale = p.Ixx * p.Iyy * k_nut if p.nutation else 1.0
     return Dual(det / scale, ddet / scale)
 
 
