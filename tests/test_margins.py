@@ -446,3 +446,49 @@ def test_digital_margins_against_python_control_on_the_discretised_loop(T):
     up, down = gm[gm > 1], gm[gm < 1]
     assert m.gain_margin_up_db == pytest.approx(20 * np.log10(up.min()), abs=1e-4)
     assert m.gain_margin_down_db == pytest.approx(-20 * np.log10(down.max()), abs=1e-4)
+
+
+@pytest.mark.parametrize("T,td,gain", [(0.1, 0.0, 1.0), (0.2, 0.0, 0.5), (0.1, 0.05, 2.0), (0.3, 0.1, 1.0),
+                                       (1.0, 0.5, 1.0)])
+def test_batch_digital_margins_equal_the_single_loop_ones(T, td, gain):
+    """The tuner's vectorised digital margins (z-polynomials, Tustin by substitution) are the margins
+    of ``analyze``'s ``sampled.loop`` (python-control's discretisation, state space)."""
+    from dualspin.core.sampled import batch_digital_margins
+    from dualspin.sampled import sampled_loop_margins
+    d = _sampled(T, td / T)
+    d = design_from_dict(set_path(d.raw, "controller.gain", f"{0.6 * gain} ft*lbf/deg"))
+    c = d.controller
+    m = sampled_loop_margins(d.vehicle.Izz_payload, c, c.sampling)
+    b = batch_digital_margins(c.num, c.den, c.delay, d.vehicle.Izz_payload, T, td, c.sampling.prewarp)[0]
+    assert b.rigid_loop_stable == m.rigid_loop_stable
+    if not m.rigid_loop_stable:
+        return
+    for x, y in ((b.gain_margin_up_db, m.gain_margin_up_db), (b.gain_margin_down_db, m.gain_margin_down_db)):
+        assert x == pytest.approx(y, abs=1e-6)
+    assert b.crossovers_rad_s == pytest.approx(m.crossovers_rad_s, rel=1e-8)
+    assert b.phase_margins_deg == pytest.approx(m.phase_margins_deg, abs=1e-6)
+
+
+def test_tune_constrains_the_digital_loop(tmp_path):
+    """With a digital controller the constraints hold on the digital loop: analyze's sampled.loop of
+    the written design meets them, with the tuner's own numbers."""
+    import subprocess
+    import sys
+    from dualspin import load
+    from dualspin.config import to_toml
+    f = tmp_path / "digital.toml"
+    f.write_text(to_toml(_sampled(0.2).raw))
+    out = tmp_path / "tuned.toml"
+    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "tune", str(f), "--free", "controller.gain=0.1:3",
+                        "--free", "controller.stages.0.tau=0.3:10", "--constraint", "phase_margin>=35deg",
+                        "--constraint", "gain_margin>=6dB", "--maxiter", "15", "--json", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
+    assert any("digital" in w for w in res["warnings"])
+    d = load(out)
+    s = analyze(d.vehicle, d.controller).to_dict()["sampled"]["loop"]
+    assert min(abs(x) for x in s["phase_margins_deg"]) >= 35.0 - 1e-6
+    assert min(s["gain_margin_up_db"], s["gain_margin_down_db"]) >= 6.0 - 1e-6
+    assert res["after"]["phase_margins_deg"] == pytest.approx(s["phase_margins_deg"], abs=1e-5)
+    assert res["after"]["gain_margin_up_db"] == pytest.approx(s["gain_margin_up_db"], abs=1e-5)

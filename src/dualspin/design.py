@@ -35,8 +35,9 @@ notch attenuating the band, or a lead/lag biquad only when asked) and tunes it f
 damping of one mode over a band, with guard rails on the loop (see its docstring).
 :func:`result_dict` is the ``--json`` object of both commands.
 
-The loop constraints are those of the continuous loop; with a digital controller the run says so
-(:func:`design_warnings`), and the digital loop's margins are ``analyze``'s ``sampled.loop``.
+With a digital controller the loop constraints apply to the digital loop
+(:func:`~dualspin.core.sampled.batch_digital_margins`, ``analyze``'s ``sampled.loop``), the objective
+to the continuous equivalent, and the run says so (:func:`design_warnings`).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from scipy.optimize import differential_evolution, minimize
 
 from .config import Design, design_from_dict, get_path, set_path
 from .core.margins import batch_margins
+from .core.sampled import batch_digital_margins
 from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
@@ -254,9 +256,13 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         obj = -np.min([zeta[n] for n in names], axis=0)
     lam = closed_loop_eigenvalues(b, passive=True)
     unstable = np.max(lam.real, axis=1) >= 0
-    bm = batch_margins(b.num, b.den, b.delay, b.plant.Izz)
     viol = np.where(unstable | bad, 1.0, 0.0)
-    metrics.update(loop_margin_metrics(bm))
+    smp = design.controller.sampling
+    if smp is None:
+        metrics.update(loop_margin_metrics(batch_margins(b.num, b.den, b.delay, b.plant.Izz)))
+    else:                        # the loop constraints on the digital loop (Tustin controller, held payload)
+        metrics.update(_metrics_of(batch_digital_margins(b.num, b.den, b.delay, b.plant.Izz, smp.sample_time,
+                                                         smp.compute_delay, smp.prewarp)))
     if extra is not None:
         metrics.update({k: np.asarray(v, float) for k, v in extra(values).items()})
     for c in constraints:
@@ -302,6 +308,36 @@ def loop_margin_metrics(m) -> dict:
             "crossover": np.asarray(m.crossover_rad_s, float),
             "crossovers": np.asarray(m.n_crossovers, float),
             "rigid_loop_stable": np.asarray(m.rigid_loop_stable, float)}
+
+
+def _metrics_of(margins: list) -> dict:
+    """:func:`loop_margin_metrics` of a list of single-loop :class:`~dualspin.core.margins.Margins`."""
+    col = lambda f: np.array([f(m) for m in margins], float)  # noqa: E731
+
+    def min_pm(m):
+        if not m.rigid_loop_stable:
+            return math.nan
+        return min((abs(p) for p in m.phase_margins_deg), default=math.inf)
+
+    return {"gain_margin": col(lambda m: min(m.gain_margin_up_db, m.gain_margin_down_db)),
+            "gain_margin_up": col(lambda m: m.gain_margin_up_db),
+            "gain_margin_down": col(lambda m: m.gain_margin_down_db),
+            "phase_margin": col(min_pm), "crossover": col(lambda m: m.crossover_rad_s),
+            "crossovers": col(lambda m: len(m.crossovers_rad_s)),
+            "rigid_loop_stable": col(lambda m: float(m.rigid_loop_stable))}
+
+
+def loop_margins_of(design: Design):
+    """The margins the constraints apply to: the rigid-body loop's, or with a digital controller the
+    digital loop's (:func:`dualspin.core.sampled.batch_digital_margins`, the same numbers as
+    ``analyze``'s ``sampled.loop``)."""
+    from .margins import rigid_loop_margins
+
+    c, smp = design.controller, design.controller.sampling
+    if smp is None:
+        return rigid_loop_margins(design.vehicle.Izz_payload, c)
+    return batch_digital_margins(c.num, c.den, c.delay, design.vehicle.Izz_payload, smp.sample_time,
+                                 smp.compute_delay, smp.prewarp)[0]
 
 
 def margin_violation(c: Constraint, x) -> np.ndarray:
@@ -563,8 +599,6 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
     down, no more gain crossovers than the original loop (one for an ordinary loop), and the crossover
     within ``crossover_ratio`` of the original's both ways; ``constraints`` replace the margin defaults.
     """
-    from .margins import rigid_loop_margins
-
     v = design.vehicle
     if family not in FAMILIES:
         raise ConfigError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}", "--family")
@@ -603,7 +637,7 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
             out["band_gain"] = 20 * np.log10(np.max(_stage_gain(stype, p, inside), axis=1))
         return out
 
-    m0 = rigid_loop_margins(v.Izz_payload, design.controller)
+    m0 = loop_margins_of(design)
     cons = list(constraints) or [Constraint("phase_margin", ">=", 30.0), Constraint("gain_margin", ">=", 6.0)]
     names = {c.name for c in cons}
     if "crossover" not in names and np.isfinite(m0.crossover_rad_s):
@@ -637,10 +671,8 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
     """The ``tune --json`` / ``notch --json`` object: before and after (objective, margins, every
     crossover), each free variable with its range and ``at_bound``, every constraint with its value
     and limit, and for ``notch`` the added stage with its zeros and poles (Hz, damping ratio)."""
-    from .margins import rigid_loop_margins
-
     def side(ev, d):
-        m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+        m = loop_margins_of(d)
         return {"objective": float(ev.objective[0]), "constraints_met": bool(ev.violation[0] == 0),
                 "worst_case": ev.worst_case() or None,
                 "metrics": {k: _num(v[0]) for k, v in ev.metrics.items() if k != "worst_scenario"},
@@ -665,8 +697,9 @@ def design_warnings(design: Design) -> list[str]:
     """What a reviewer must know about a tuning run's constraints."""
     if design.controller.sampling is not None:
         return [f"the controller is digital (T = {design.controller.sampling.sample_time:g} s): the loop constraints "
-                "and the objective use the continuous equivalent; check the digital loop's margins and z-domain "
-                "roots with analyze (its sampled section)"]
+                "apply to the digital loop (Tustin controller, payload under the zero-order hold), the objective and "
+                "the modes' damping to the continuous equivalent; check the z-domain roots with analyze (its sampled "
+                "section)"]
     return []
 
 

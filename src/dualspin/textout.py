@@ -222,7 +222,7 @@ def _search_item(f, x: float, ab: str) -> str:
 
 def notch_table(d, n, before_bands, after_bands) -> str:
     """``notch``'s report: the stage, its zeros and poles, and before / after side by side."""
-    from .margins import rigid_loop_margins
+    from .design import loop_margins_of
 
     r = n.tune
     lo, hi = n.band
@@ -232,8 +232,7 @@ def notch_table(d, n, before_bands, after_bands) -> str:
              f"  stage: {st['type']} " + ", ".join(f"{k} {v}" for k, v in st.items() if k != "type"),
              f"  zeros {zp(n.zeros)}; poles {zp(n.poles)}",
              "  search: " + ", ".join(_search_item(f, x, ab) for f, x, ab in zip(r.free, r.x, r.at_bound))]
-    m0 = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
-    m1 = rigid_loop_margins(n.design.vehicle.Izz_payload, n.design.controller)
+    m0, m1 = loop_margins_of(d), loop_margins_of(n.design)
     cross = lambda m: ", ".join(f"{w:.4g}" for w in m.crossovers_rad_s) or "none"  # noqa: E731
     pms = lambda m: ", ".join(f"{p:.1f}" for p in m.phase_margins_deg) or "-"  # noqa: E731
     bw = lambda ev: f"{100 * float(ev.metrics['band_worst_damping'][0]):.4g}"  # noqa: E731

@@ -160,3 +160,107 @@ def sampled_closed_form(p: PlantParams, ctrl, T: float, td: float, mode: int) ->
     s = np.log(zo + dz) / T
     tau = -1.0 / s.real if s.real != 0 else math.inf
     return float(tau_net(tau, structural_tau(kappa, w, zeta))) if zeta else float(tau)
+
+
+# --- the digital rigid-body loop of N designs at once -----------------------------------------------
+
+def _tustin(coefs: list, n: int, c: float, N: int) -> np.ndarray:
+    """p(s) of degree <= n (coefficient list, highest first, entries floats or (N,) arrays) at
+    s = c (z - 1)/(z + 1), times (z + 1)^n: the z-polynomial's coefficients, (N, n + 1), highest first."""
+    coefs = [np.atleast_1d(np.asarray(x, float)) for x in coefs]
+    a = np.zeros((N, n + 1))                     # a[:, k]: coefficient of s^k
+    for j, x in enumerate(reversed(coefs)):
+        a[:, j] = np.broadcast_to(x, (N,))
+    out = np.zeros((N, n + 1))
+    for k in range(n + 1):
+        basis = np.polymul(np.poly(np.ones(k)), np.poly(-np.ones(n - k)))       # (z - 1)^k (z + 1)^(n - k)
+        out += (a[:, k] * c**k)[:, None] * basis[None, :]
+    return out
+
+
+def digital_loop_polynomials(num: list, den: list, delay, Izz, T: float, td: float, prewarp=None):
+    """The discrete rigid-body loop L(z) = G_d(z) P_d(z) of N designs as z-polynomials (N, .), highest
+    first: G_d by Tustin's rule (prewarped at ``prewarp`` rad/s if given; a transport delay of G by
+    its Pade approximant of order 6, as :func:`dualspin.sampled.discrete_controller`), P_d the payload
+    1/(Izz s^2) under the zero-order hold after the computation delay ``td``:
+
+        P_d(z) = [z (z - 1) g0 + (z - 1) g1 + T z h0 + T h1] / [z (z - 1)^2 Izz],
+        [g0, h0] = [h^2/2, h], [g1, h1] = [[1, h], [0, 1]] [td^2/2, td], h = T - td.
+    """
+    from .controller import pade_coefficients, poly_mul
+
+    num, den = list(num), list(den)
+    if np.any(delay):
+        pn, pd = pade_coefficients(delay, 6)
+        num, den = poly_mul(num, pn), poly_mul(den, pd)
+    n = len(den) - 1
+    c = 2.0 / T if prewarp is None else prewarp / math.tan(prewarp * T / 2)
+    N = max(np.size(x) for x in (*num, *den, Izz))
+    Nz = _tustin([0.0] * (len(den) - len(num)) + num, n, c, N)
+    Dz = _tustin(den, n, c, N)
+    h = T - td
+    g0, h0 = h * h / 2, h
+    g1, h1 = td * td / 2 + h * td, td
+    Np = np.array([g0, -g0 + g1 + T * h0, -g1 + T * h1])          # z (z-1) g0 + (z-1) g1 + T z h0 + T h1
+    Iz = np.broadcast_to(np.asarray(Izz, float), (Nz.shape[0],))
+    Dp = np.array([1.0, -2.0, 1.0, 0.0])                          # z (z - 1)^2
+    num_L = np.stack([np.polymul(Nz[i], Np) / Iz[i] for i in range(Nz.shape[0])])
+    den_L = np.stack([np.polymul(Dz[i], Dp) for i in range(Dz.shape[0])])
+    num_L = np.pad(num_L, ((0, 0), (den_L.shape[1] - num_L.shape[1], 0)))       # one width, highest first
+    return num_L, den_L
+
+
+def _polyval_rows(P: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Rows of coefficients P (N, d) at z (N, M) or (M,), by Horner."""
+    out = np.zeros(np.broadcast_shapes(P.shape[:1] + (1,), np.shape(z)), complex)
+    for k in range(P.shape[1]):
+        out = out * z + P[:, k:k + 1]
+    return out
+
+
+def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float, prewarp=None,
+                          w_lo: float = 1e-4, n_grid: int = 2000) -> list:
+    """The :class:`~dualspin.core.margins.Margins` of N digital rigid-body loops (one per design), with
+    the conventions of :func:`~dualspin.core.margins.discrete_loop_margins`: crossings on a logarithmic
+    grid of the unit circle up to pi/T refined on L(e^{j w T}); the unstable closed-loop roots
+    (|z| >= 1) counted from the roots of D(z) + K N(z) between the gains of the phase crossovers."""
+    from .margins import _crossings, frequency_grid, margins_from_crossings
+
+    Nl, Dl = digital_loop_polynomials(num, den, delay, Izz, T, td, prewarp)
+    N = Nl.shape[0]
+    nyq = math.pi / T
+    w = frequency_grid(w_lo, nyq, n_grid)
+    w[-1] = nyq
+
+    def L(i, v):
+        z = np.exp(1j * np.asarray(v, float) * T)
+        i = np.asarray(i)
+        num_v = np.zeros(z.shape, complex)
+        den_v = np.zeros(z.shape, complex)
+        for k in range(Nl.shape[1]):
+            num_v = num_v * z + Nl[i, k]
+        for k in range(Dl.shape[1]):
+            den_v = den_v * z + Dl[i, k]
+        return num_v / den_v
+
+    z = np.exp(1j * w * T)[None, :]
+    Lw = _polyval_rows(Nl, z) / _polyval_rows(Dl, z)
+    cr = _crossings(w, Lw, None, np.zeros(N, int), L)
+    end = (_polyval_rows(Nl, np.array([-1.0 + 0j])) / _polyval_rows(Dl, np.array([-1.0 + 0j])))[:, 0].real
+    out = []
+    for i in range(N):
+        gi, pi_ = cr.gc_idx == i, cr.pc_idx == i
+        pc_w, pc_x = cr.pc_w[pi_], cr.pc_x[pi_]
+        if end[i] < 0:
+            pc_w, pc_x = np.append(pc_w, nyq), np.append(pc_x, end[i])
+        K = np.unique(-1.0 / pc_x)
+        tests = np.concatenate([[K[0] / 2], np.sqrt(K[:-1] * K[1:]), [2 * K[-1]]]) if K.size else np.array([1.0])
+        Z = np.array([int(np.sum(np.abs(np.roots(_trim(Dl[i] + k * Nl[i]))) >= 1.0)) for k in tests])
+        outside = int(np.sum(np.abs(np.roots(_trim(Dl[i]))) > 1 + 1e-9))
+        out.append(margins_from_crossings(cr.gc_w[gi], cr.gc_H[gi], pc_w, pc_x, K, np.diff(Z), int(Z[0]), outside))
+    return out
+
+
+def _trim(p: np.ndarray) -> np.ndarray:
+    nz = np.nonzero(np.abs(p) > 0)[0]
+    return p[nz[0]:] if nz.size else p
