@@ -392,7 +392,8 @@ def test_tune_before_objective_is_the_analyzed_damping(name):
 
 
 def test_tune_before_margins_are_the_analyzed_margins():
-    """tune's "before" loop metrics, by the definitions of docs/reference.md, against analyze's ``loop``:
+    """tune's "before" loop metrics, by the definitions of docs/reference.md, against analyze's ``loop``
+    (with a digital controller its ``sampled.loop``, the loop tune constrains):
     ``gain_margin_up/down`` = ``gain_margin_up_db/down_db``, ``gain_margin`` = the smaller of the two,
     ``phase_margin`` = the smallest |phase margin| over ``phase_margins_deg``, ``crossover`` =
     ``crossover_rad_s`` (over every vehicle)."""
@@ -403,13 +404,14 @@ def test_tune_before_margins_are_the_analyzed_margins():
         d, _, ad = library(name)
         g = design_parameters(d)["controller.gain"]
         ev = evaluate(d, [parse_free(d, f"controller.gain={g / 2!r}:{2 * g!r}")], np.array([[g]]), "all", [])
-        lp = ad["loop"]
+        lp = ad["sampled"]["loop"] if ad.get("sampled") else ad["loop"]
         want = {"gain_margin_up": lp["gain_margin_up_db"], "gain_margin_down": lp["gain_margin_down_db"],
                 "gain_margin": min(lp["gain_margin_up_db"], lp["gain_margin_down_db"]),
                 "phase_margin": min(abs(x) for x in lp["phase_margins_deg"]), "crossover": lp["crossover_rad_s"]}
         for k, y in want.items():
             x = float(ev.metrics[k][0])
-            if not math.isclose(x, y, rel_tol=REL):
+            y = math.nan if y is None else y
+            if not (math.isclose(x, y, rel_tol=REL) or (math.isnan(x) and math.isnan(y))):   # nan: unstable
                 found.append(f"{name}: tune {k} {x!r} vs analyze {y!r} ({x - y:+.2e})")
     assert not found, f"{len(found)} margins differ:\n  " + "\n  ".join(found[:12])
 
