@@ -595,6 +595,12 @@ def margins_from_crossings(gc_w, gc_H, pc_w, pc_x, cand_K, cand_step, P: int = 0
 
 # --- a discrete loop ------------------------------------------------------------------------------
 
+def probe_gains(K: np.ndarray) -> np.ndarray:
+    """One gain inside each interval between the boundary gains ``K`` (increasing) and beyond both
+    ends, where the unstable closed-loop roots are counted (1 when there is no boundary)."""
+    return np.concatenate([[K[0] / 2], np.sqrt(K[:-1] * K[1:]), [2 * K[-1]]]) if K.size else np.array([1.0])
+
+
 def discrete_loop_margins(A, B, C, D, T: float, w_lo: float) -> Margins:
     """Margins of a discrete SISO loop L(z) = C (z I - A)^{-1} B + D of sample time T (s).
 
@@ -640,8 +646,7 @@ def discrete_loop_margins(A, B, C, D, T: float, w_lo: float) -> Margins:
     def unstable(k):
         return int(np.sum(np.abs(np.linalg.eigvals(A - (k / (1 + k * D)) * (B @ C))) >= 1.0))
 
-    tests = np.concatenate([[K[0] / 2], np.sqrt(K[:-1] * K[1:]), [2 * K[-1]]]) if K.size else np.array([1.0])
-    Z = np.array([unstable(k) for k in tests])
+    Z = np.array([unstable(k) for k in probe_gains(K)])
     outside = int(np.sum(np.abs(np.linalg.eigvals(A)) > 1 + 1e-9))      # the integrators sit on z = 1
     return margins_from_crossings(cr.gc_w, cr.gc_H, pc_w, pc_x, K, np.diff(Z), int(Z[0]), outside)
 

@@ -210,11 +210,12 @@ def digital_loop_polynomials(num: list, den: list, delay, Izz, T: float, td: flo
     return num_L, den_L
 
 
-def _polyval_rows(P: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Rows of coefficients P (N, d) at z (N, M) or (M,), by Horner."""
-    out = np.zeros(np.broadcast_shapes(P.shape[:1] + (1,), np.shape(z)), complex)
-    for k in range(P.shape[1]):
-        out = out * z + P[:, k:k + 1]
+def _horner(P: np.ndarray, z) -> np.ndarray:
+    """Polynomials with coefficients P (..., d), highest first, at z (broadcast against P's leading axes)."""
+    z = np.asarray(z, complex)
+    out = np.zeros(np.broadcast_shapes(P.shape[:-1], z.shape), complex)
+    for k in range(P.shape[-1]):
+        out = out * z + P[..., k]
     return out
 
 
@@ -224,7 +225,7 @@ def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float,
     the conventions of :func:`~dualspin.core.margins.discrete_loop_margins`: crossings on a logarithmic
     grid of the unit circle up to pi/T refined on L(e^{j w T}); the unstable closed-loop roots
     (|z| >= 1) counted from the roots of D(z) + K N(z) between the gains of the phase crossovers."""
-    from .margins import _crossings, frequency_grid, margins_from_crossings
+    from .margins import _crossings, frequency_grid, margins_from_crossings, probe_gains
 
     Nl, Dl = digital_loop_polynomials(num, den, delay, Izz, T, td, prewarp)
     N = Nl.shape[0]
@@ -232,21 +233,13 @@ def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float,
     w = frequency_grid(w_lo, nyq, n_grid)
     w[-1] = nyq
 
-    def L(i, v):
+    def L(i, v):                                   # loops i at frequencies v, elementwise
         z = np.exp(1j * np.asarray(v, float) * T)
-        i = np.asarray(i)
-        num_v = np.zeros(z.shape, complex)
-        den_v = np.zeros(z.shape, complex)
-        for k in range(Nl.shape[1]):
-            num_v = num_v * z + Nl[i, k]
-        for k in range(Dl.shape[1]):
-            den_v = den_v * z + Dl[i, k]
-        return num_v / den_v
+        return _horner(Nl[i], z) / _horner(Dl[i], z)
 
     z = np.exp(1j * w * T)[None, :]
-    Lw = _polyval_rows(Nl, z) / _polyval_rows(Dl, z)
-    cr = _crossings(w, Lw, None, np.zeros(N, int), L)
-    end = (_polyval_rows(Nl, np.array([-1.0 + 0j])) / _polyval_rows(Dl, np.array([-1.0 + 0j])))[:, 0].real
+    cr = _crossings(w, _horner(Nl[:, None, :], z) / _horner(Dl[:, None, :], z), None, np.zeros(N, int), L)
+    end = (_horner(Nl, -1.0) / _horner(Dl, -1.0)).real          # z = -1, the Nyquist frequency
     out = []
     for i in range(N):
         gi, pi_ = cr.gc_idx == i, cr.pc_idx == i
@@ -254,8 +247,7 @@ def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float,
         if end[i] < 0:
             pc_w, pc_x = np.append(pc_w, nyq), np.append(pc_x, end[i])
         K = np.unique(-1.0 / pc_x)
-        tests = np.concatenate([[K[0] / 2], np.sqrt(K[:-1] * K[1:]), [2 * K[-1]]]) if K.size else np.array([1.0])
-        Z = np.array([int(np.sum(np.abs(np.roots(_trim(Dl[i] + k * Nl[i]))) >= 1.0)) for k in tests])
+        Z = np.array([int(np.sum(np.abs(np.roots(_trim(Dl[i] + k * Nl[i]))) >= 1.0)) for k in probe_gains(K)])
         outside = int(np.sum(np.abs(np.roots(_trim(Dl[i]))) > 1 + 1e-9))
         out.append(margins_from_crossings(cr.gc_w[gi], cr.gc_H[gi], pc_w, pc_x, K, np.diff(Z), int(Z[0]), outside))
     return out
