@@ -34,6 +34,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .closedform import structural_tau, tau_net
+from .controller import horner
 from .plant import PlantParams, state_matrices
 
 
@@ -210,13 +211,10 @@ def digital_loop_polynomials(num: list, den: list, delay, Izz, T: float, td: flo
     return num_L, den_L
 
 
-def _horner(P: np.ndarray, z) -> np.ndarray:
-    """Polynomials with coefficients P (..., d), highest first, at z (broadcast against P's leading axes)."""
-    z = np.asarray(z, complex)
-    out = np.zeros(np.broadcast_shapes(P.shape[:-1], z.shape), complex)
-    for k in range(P.shape[-1]):
-        out = out * z + P[..., k]
-    return out
+def _rows_at(P: np.ndarray, z):
+    """Polynomials with coefficients P (..., d), highest first, at z (broadcast against P's leading
+    axes), by :func:`~dualspin.core.controller.horner` on the coefficient columns."""
+    return horner([P[..., k] for k in range(P.shape[-1])], np.asarray(z, complex))
 
 
 def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float, prewarp=None,
@@ -235,11 +233,11 @@ def batch_digital_margins(num: list, den: list, delay, Izz, T: float, td: float,
 
     def L(i, v):                                   # loops i at frequencies v, elementwise
         z = np.exp(1j * np.asarray(v, float) * T)
-        return _horner(Nl[i], z) / _horner(Dl[i], z)
+        return _rows_at(Nl[i], z) / _rows_at(Dl[i], z)
 
     z = np.exp(1j * w * T)[None, :]
-    cr = _crossings(w, _horner(Nl[:, None, :], z) / _horner(Dl[:, None, :], z), None, np.zeros(N, int), L)
-    end = (_horner(Nl, -1.0) / _horner(Dl, -1.0)).real          # z = -1, the Nyquist frequency
+    cr = _crossings(w, _rows_at(Nl[:, None, :], z) / _rows_at(Dl[:, None, :], z), None, np.zeros(N, int), L)
+    end = (_rows_at(Nl, -1.0) / _rows_at(Dl, -1.0)).real          # z = -1, the Nyquist frequency
     out = []
     for i in range(N):
         gi, pi_ = cr.gc_idx == i, cr.pc_idx == i
