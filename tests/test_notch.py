@@ -163,3 +163,77 @@ def test_robust_tune_worst_case_is_where_analyze_says(tmp_path):
     for spin in (60 * rpm, 80 * rpm):
         for ixz in (20 * slug, 40 * slug):
             assert rate_at(spin, ixz) <= at_worst + 1e-12
+
+
+PROLATE = """name = "prolate SI vehicle, 1.2 Hz reflector mode"
+[vehicle]
+Ixx = "1400 kg*m**2"
+Iyy = "1350 kg*m**2"
+Izz_payload = "150 kg*m**2"
+Izz_rotor = "900 kg*m**2"
+Ixz_payload = "40 kg*m**2"
+spin_rate = "50 rpm"
+[controller]
+gain = "17 N*m/rad"
+stages = [
+  { type = "lead", tau = "4 s" },
+  { type = "integral", omega = "0.05 rad/s" },
+  { type = "lowpass2", omega = "6 rad/s", zeta = 0.7 },
+]
+[[flex_modes]]
+frequency = "1.2 Hz"
+effective_inertia = "20 kg*m**2"
+zeta = 0.0
+"""
+
+
+@pytest.fixture(scope="module")
+def prolate_file(tmp_path_factory):
+    f = tmp_path_factory.mktemp("prolate") / "prolate.toml"
+    f.write_text(PROLATE)
+    return f
+
+
+def test_prolate_band_out_of_a_notchs_reach_names_the_lowpass_inside_it(prolate_file, tmp_path):
+    """The loop's low-pass at 0.95 Hz lags it inside 0.8-2 Hz; a unit-gain notch only moves phase from
+    below its frequency to above it, so no notch damps the whole band at PM >= 30 deg. ``notch``
+    refuses (exit 2, nothing written), names the binding constraint and the stage to retune."""
+    out = tmp_path / "n.toml"
+    p = _cli("notch", str(prolate_file), "--band", "0.8Hz:2Hz", "--json", "-o", str(out))
+    assert p.returncode == 2 and not out.exists()
+    res = json.loads(p.stdout)
+    assert not res["feasible"]
+    assert any("band_worst_damping" in f for f in res["failed"])
+    assert any("controller.stages.2" in w and "--free controller.stages.2.omega" in w for w in res["warnings"])
+
+
+def test_prolate_notch_with_the_lowpass_free_damps_the_band_with_one_crossover(prolate_file, tmp_path):
+    """``notch --free`` tunes the low-pass with the stage: one gain crossover, a stage whose gain is 1
+    at 0 and infinity and never above 1, the mode damped at every band frequency by ``analyze`` on
+    the written file, whose crossover and margins are the ones ``notch`` printed."""
+    out = tmp_path / "n.toml"
+    p = _cli("notch", str(prolate_file), "--band", "0.8Hz:2Hz", "--free", "controller.stages.2.omega=3rad/s:60rad/s",
+             "--json", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)
+    d = load(out)
+    st = d.controller.stages[-1]
+    assert st.type == "notch" and st.params["zeta_num"] <= st.params["zeta_den"]
+    g = _stage_response(st, np.geomspace(1e-4, 1e6, 20001))
+    assert g[0] == pytest.approx(1.0, abs=1e-9) and g[-1] == pytest.approx(1.0, abs=1e-6) and g.max() <= 1 + 1e-12
+    lp = d.controller.stages[2].params["omega"]
+    assert lp == pytest.approx(res["free"][-1]["value"], rel=1e-6) and res["free"][-1]["key"] == "controller.stages.2.omega"
+    m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
+    assert len(m.crossovers_rad_s) == 1
+    assert res["after"]["crossovers_rad_s"] == pytest.approx(list(m.crossovers_rad_s), rel=1e-6)
+    assert res["after"]["phase_margins_deg"] == pytest.approx(list(m.phase_margins_deg), rel=1e-6)
+    assert min(abs(x) for x in m.phase_margins_deg) >= 30.0 - 1e-6
+    assert min(m.gain_margin_up_db, m.gain_margin_down_db) >= 6.0 - 1e-6
+    worst = math.inf
+    for f in np.geomspace(0.8, 2.0, BAND_POINTS):
+        dd = design_from_dict(set_path(d.raw, "flex_modes.0.frequency", f"{float(f)!r} Hz"))
+        a = analyze(dd.vehicle, dd.controller)
+        assert a.flex_modes[0].stable and a.loop.closed_loop_stable, f
+        worst = min(worst, a.flex_modes[0].damping_ratio_net_exact)
+    assert worst >= 2e-4
+    assert worst == pytest.approx(res["after"]["metrics"]["band_worst_damping"], rel=1e-4)

@@ -425,12 +425,13 @@ def cmd_notch(args) -> int:
         raise DualSpinError(f"no flexible mode {args.mode}; the configuration has {len(d.vehicle.flex_modes)}",
                             "--mode")
     over = [parse_free(d, o, "--over") for o in args.over or []]
+    loop_free = [parse_free(d, f) for f in args.free or []]
     _check_outputs(args, "output")
     f_lo, f_hi = min(lo / 3, 1.0), max(3 * hi, 100.0)
     with Progress(40, "notch (global search)") as prog:
         n = design_notch(d, args.mode, (lo, hi), cons, seed=args.seed, family=args.family,
                          crossover_ratio=args.crossover_ratio, max_hf_gain_db=args.max_hf_gain,
-                         attenuation_db=args.attenuation, progress=prog, over=over)
+                         attenuation_db=args.attenuation, progress=prog, over=over, loop_free=loop_free)
     if args.json:
         print(dumps(result_dict(n.tune, d, n.design, n)))
     else:
@@ -438,6 +439,8 @@ def cmd_notch(args) -> int:
         before = stable_bands(d, args.mode, f_lo, f_hi)
         after = stable_bands(n.design, args.mode, f_lo, f_hi)
         print(notch_table(d, n, before, after))
+        for h in n.hints:
+            print(f"  hint: {h}")
     return _write_design(n.tune, n.design.raw, args.output, f"# notch designed by dualspin notch from {d.source}",
                          "--band", args.json)
 
@@ -609,6 +612,10 @@ def build_parser() -> argparse.ArgumentParser:
     no.add_argument("--over", action="append", metavar="KEY=LO:HI",
                     help="an uncertain key and its range with units (repeatable): the objective and every "
                          "constraint hold at the worst of the box's corners and 4 interior points")
+    no.add_argument("--free", action="append", metavar="KEY=LO:HI",
+                    help="a key of the loop tuned together with the stage (repeatable), e.g. "
+                         "controller.stages.2.omega=10rad/s:40rad/s when a low-pass inside the band lags the "
+                         "loop there more than a notch can undo (notch names such stages when it fails)")
     no.add_argument("--seed", type=_seed("--seed"), default=0)
     no.set_defaults(func=cmd_notch)
 

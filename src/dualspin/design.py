@@ -500,15 +500,17 @@ def tune(design: Design, free: list[Free], objective: str = "nutation", constrai
         u = np.clip(loc.x, ulo, uhi)
     x = to_x(u)
     after = evaluate(design, free, x[None, :], objective, constraints, **kw)
-    if write is not None:
-        raw = write(design.raw, x)
-    else:
-        raw = design.raw
-        for f, val in zip(free, x):
-            raw = set_path(raw, f.key, _format_like(get_path(design.raw, f.key) if _has(design.raw, f.key) else None,
-                                                   val, f.kind))
+    raw = write(design.raw, x) if write is not None else write_free(design.raw, free, x)
     return TuneResult(free, x0, x, before, after, objective, constraints, raw, bool(after.violation[0] == 0),
                       count[0], [at_bound(f, float(v)) for f, v in zip(free, x)])
+
+
+def write_free(raw: dict, free: list[Free], x) -> dict:
+    """``raw`` with each free key set to its value, in the unit the file used for it."""
+    out = raw
+    for f, val in zip(free, x):
+        out = set_path(out, f.key, _format_like(get_path(raw, f.key) if _has(raw, f.key) else None, val, f.kind))
+    return out
 
 
 def _has(raw, key) -> bool:
@@ -538,6 +540,7 @@ FAMILIES = ("phase", "gain", "leadlag")
 CROSSOVER_RATIO = 1.25     # notch: every crossover within this ratio of the original's, both ways
 MAX_HF_GAIN_DB = 6.0       # leadlag family: largest gain the stage may add above the band
 ATTENUATION_DB = 6.0       # gain family: the least attenuation of the stage across the band
+SHALLOW = 10 ** (-1 / 20)  # a notch whose deepest point is above -1 dB does next to nothing: notch says so
 
 
 @dataclass
@@ -553,6 +556,32 @@ class NotchResult:
     design: Design
     band: tuple
     mode: int = 0
+    hints: list = field(default_factory=list)    # what a notch cannot undo (see :func:`in_band_lag`)
+
+
+def in_band_lag(design: Design, band: tuple[float, float]) -> list[str]:
+    """The loop's own stages that lag it inside ``band`` (Hz): a low-pass or lag pole in the band,
+    or a delay whose lag at the band's top exceeds 30 deg. A unit-gain notch only moves phase from
+    below its frequency to above it, so it cannot undo such lag across a wide band; retuning the
+    stage can (``notch --free``)."""
+    lo, hi = band
+    out = []
+    for i, st in enumerate(design.controller.stages):
+        p = st.params
+        poles = {"lowpass1": ("omega",), "lowpass2": ("omega",), "biquad": ("omega_den",)}.get(st.type, ())
+        for k in poles:
+            f = p[k] / (2 * math.pi)
+            if lo / 2 <= f <= hi:
+                out.append(f"controller.stages.{i} ({st.type}, poles at {f:.4g} Hz) lags the loop inside the band, "
+                           f"which a notch cannot undo; retune it with --free controller.stages.{i}.{k}=LO:HI")
+        if st.type == "leadlag" and p["tau2"] > p["tau1"] and lo / 2 <= 1 / (2 * math.pi * p["tau2"]) <= hi:
+            out.append(f"controller.stages.{i} (leadlag, a lag pole at {1 / (2 * math.pi * p['tau2']):.4g} Hz) lags "
+                       f"the loop inside the band; retune it with --free controller.stages.{i}.tau2=LO:HI")
+    T = design.controller.delay + (design.controller.sampling.sample_time / 2 if design.controller.sampling else 0.0)
+    if math.degrees(2 * math.pi * hi * T) > 30:
+        out.append(f"the loop's delay (with half a sample) lags it {math.degrees(2 * math.pi * hi * T):.0f} deg at "
+                   f"{hi:g} Hz, which a notch cannot undo")
+    return out
 
 
 def _stage_params(family: str, X: np.ndarray) -> dict:
@@ -581,7 +610,7 @@ def _roots_hz(coefs) -> list:
 def design_notch(design: Design, mode: int, band: tuple[float, float], constraints=(), seed: int = 0,
                  family: str = "phase", crossover_ratio: float = CROSSOVER_RATIO,
                  max_hf_gain_db: float = MAX_HF_GAIN_DB, attenuation_db: float = ATTENUATION_DB,
-                 maxiter: int = 40, progress=None, over=()) -> NotchResult:
+                 maxiter: int = 40, progress=None, over=(), loop_free=()) -> NotchResult:
     """Add a stage that damps mode ``mode`` over ``band`` (Hz), from a family an engineer recognises.
 
     * ``phase``: a notch (s^2 + 2 z_n w s + w^2)/(s^2 + 2 z_d w s + w^2) with z_n = q z_d, q < 1: zeros
@@ -598,6 +627,8 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
     constraints keep the loop: phase margin >= 30 deg at every crossover, gain margin >= 6 dB up and
     down, no more gain crossovers than the original loop (one for an ordinary loop), and the crossover
     within ``crossover_ratio`` of the original's both ways; ``constraints`` replace the margin defaults.
+    ``loop_free`` (:class:`Free`) are keys of the loop tuned together with the stage (``notch --free``),
+    for a band the loop's own lag makes out of a notch's reach (:func:`in_band_lag`).
     """
     v = design.vehicle
     if family not in FAMILIES:
@@ -621,11 +652,18 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
         free = [Free("omega", "angular_rate", *w_range), Free("zeta_den", "dimensionless", 0.05, 10.0),
                 Free("depth", "dimensionless", 0.01, 0.95)]
         x0 = [wm, 0.5, 1.0]           # depth 1: the stage is 1, so "before" is the original loop
+    n_stage = len(free)
+    loop_free = list(loop_free)
+    params = design_parameters(design)
+    free += loop_free
+    x0 += [params[f.key] for f in loop_free]
     start = {k: float(x[0]) for k, x in _stage_params(family, np.array([x0])).items()}
     d2 = design_from_dict(set_path(design.raw, "controller.stages", stages + [{"type": stype, **start}]), design.source)
 
     def expand(X):
-        return {f"{key}.{k}": x for k, x in _stage_params(family, X).items()}
+        out = {f"{key}.{k}": x for k, x in _stage_params(family, X[:, :n_stage]).items()}
+        out.update({f.key: X[:, n_stage + j] for j, f in enumerate(loop_free)})
+        return out
 
     above = np.append(np.geomspace(w_hi, 1e4 * w_hi, 4096), 1e12 * w_hi)     # dense: a peak cannot hide
     inside = 2 * math.pi * np.geomspace(lo, hi, BAND_POINTS)
@@ -652,10 +690,12 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
         cons.append(Constraint("band_gain", "<=", -attenuation_db))
 
     def write(raw, x):
-        p = {k: float(np.asarray(val)[0]) for k, val in _stage_params(family, x[None, :]).items()}
+        p = {k: float(np.asarray(val)[0]) for k, val in _stage_params(family, x[None, :n_stage]).items()}
         text = {k: (f"{val / (2 * math.pi):.6g} Hz" if k.startswith("omega") else float(f"{val:.6g}"))
                 for k, val in p.items()}
-        return set_path(raw, "controller.stages", stages + [{"type": stype, **text}])
+        raw = write_free(raw, loop_free, x[n_stage:])
+        return set_path(raw, "controller.stages", list(raw["controller"].get("stages", []))[:len(stages)]
+                        + [{"type": stype, **text}])
 
     r = tune(d2, free, "band", cons, seed=seed, maxiter=maxiter, progress=progress, expand=expand,
              band=(mode, lo, hi), extra=extra, x0=x0, write=write, default_crossover=False, over=over)
@@ -664,7 +704,12 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
     p = tuned.controller.stages[-1].params
     from .core.controller import stage_coefficients
     num, den = stage_coefficients(stype, p)
-    return NotchResult(family, st, _roots_hz(num), _roots_hz(den), r, tuned, (lo, hi), mode)
+    hints = [] if r.feasible else in_band_lag(tuned, (lo, hi))
+    if family != "leadlag" and p["zeta_num"] / p["zeta_den"] >= SHALLOW:     # |G| is smallest, z_n/z_d, at w
+        hints.append(f"the stage is within {-20 * math.log10(SHALLOW):g} dB of 1 everywhere (deepest "
+                     f"{20 * math.log10(p['zeta_num'] / p['zeta_den']):.2g} dB at {p['omega'] / (2 * math.pi):.4g} Hz): "
+                     "the loop damps the band without it")
+    return NotchResult(family, st, _roots_hz(num), _roots_hz(den), r, tuned, (lo, hi), mode, hints)
 
 
 def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult | None = None) -> dict:
@@ -680,7 +725,7 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
                 "gain_margin_up_db": _num(m.gain_margin_up_db), "gain_margin_down_db": _num(m.gain_margin_down_db)}
 
     out = {"objective": r.objective, "feasible": r.feasible, "evaluations": r.evaluations,
-           "warnings": design_warnings(before),
+           "warnings": design_warnings(before) + (notch.hints if notch is not None else []),
            "before": side(r.before, before), "after": side(r.after, after),
            "free": [{"key": f.key, "value": float(x), "start": float(x0), "lo": f.lo, "hi": f.hi,
                      "at_bound": ab or None} for f, x, x0, ab in zip(r.free, r.x, r.x0, r.at_bound)],
