@@ -2,7 +2,8 @@
 
 Prints its figures; run ``python benchmarks/bench_design.py``. The cases are those of the issue
 on design tools: ``notch`` on the paper's pointing example without its notch (band 10-14 Hz with
-the default phase notch, 10-30 Hz with the paper's lead family and 12 dB), and ``tune`` of two free
+the default phase notch, 10-30 Hz with the paper's lead family and 12 dB, and 10-30 Hz with the phase
+notch and the loop's low-pass tuned with it, ``--free``), and ``tune`` of two free
 keys of example 1, alone and robust over a spin-rate x Ixz box.
 """
 
@@ -29,6 +30,10 @@ def main() -> None:
     print(f"    feasible {n.tune.feasible}, {n.tune.evaluations} candidates")
     n = timed("notch leadlag family (12 dB), 10-30 Hz",
               lambda: dz.design_notch(pointing, 0, (10.0, 30.0), family="leadlag", max_hf_gain_db=12.0))
+    print(f"    feasible {n.tune.feasible}, {n.tune.evaluations} candidates")
+    lp = [dz.parse_free(pointing, "controller.stages.2.omega=40rad/s:800rad/s")]
+    n = timed("notch phase family with the low-pass free (12 dB), 10-30 Hz",
+              lambda: dz.design_notch(pointing, 0, (10.0, 30.0), max_hf_gain_db=12.0, loop_free=lp))
     print(f"    feasible {n.tune.feasible}, {n.tune.evaluations} candidates")
     free = [dz.parse_free(despin, "controller.gain=0.1:3"), dz.parse_free(despin, "controller.stages.0.tau=0.3:10")]
     cons = [dz.parse_constraint("phase_margin>=30deg")]

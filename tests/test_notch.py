@@ -208,12 +208,12 @@ def test_prolate_band_out_of_a_notchs_reach_names_the_lowpass_inside_it(prolate_
 
 
 def test_prolate_notch_with_the_lowpass_free_damps_the_band_with_one_crossover(prolate_file, tmp_path):
-    """``notch --free`` tunes the low-pass with the stage: one gain crossover, a stage whose gain is 1
-    at 0 and infinity and never above 1, the mode damped at every band frequency by ``analyze`` on
+    """``notch --free`` tunes the low-pass with the stage, adding at most ``--max-hf-gain`` above the
+    band: one gain crossover, a stage whose gain is 1 at 0 and infinity and never above 1, the mode damped at every band frequency by ``analyze`` on
     the written file, whose crossover and margins are the ones ``notch`` printed."""
     out = tmp_path / "n.toml"
     p = _cli("notch", str(prolate_file), "--band", "0.8Hz:2Hz", "--free", "controller.stages.2.omega=3rad/s:60rad/s",
-             "--json", "-o", str(out))
+             "--max-hf-gain", "12", "--json", "-o", str(out))
     assert p.returncode == 0, p.stderr
     res = json.loads(p.stdout)
     d = load(out)
@@ -221,7 +221,13 @@ def test_prolate_notch_with_the_lowpass_free_damps_the_band_with_one_crossover(p
     assert st.type == "notch" and st.params["zeta_num"] <= st.params["zeta_den"]
     g = _stage_response(st, np.geomspace(1e-4, 1e6, 20001))
     assert g[0] == pytest.approx(1.0, abs=1e-9) and g[-1] == pytest.approx(1.0, abs=1e-6) and g.max() <= 1 + 1e-12
+    assert st.params["zeta_num"] / st.params["zeta_den"] < 0.5          # a real notch, not a stage near 1
     lp = d.controller.stages[2].params["omega"]
+    orig = load(prolate_file).controller
+    w = 2 * math.pi * np.geomspace(2.0, 2e4, 400)                       # above the band: the loop's added gain
+    added = np.abs(d.controller(1j * w) / orig(1j * w))
+    assert 20 * np.log10(added.max()) <= 12.0 + 1e-6
+    assert 20 * np.log10(added.max()) == pytest.approx(res["after"]["metrics"]["hf_gain"], abs=0.05)
     assert lp == pytest.approx(res["free"][-1]["value"], rel=1e-6) and res["free"][-1]["key"] == "controller.stages.2.omega"
     m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
     assert len(m.crossovers_rad_s) == 1

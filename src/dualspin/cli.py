@@ -604,7 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
     no.add_argument("--attenuation", type=float, default=6.0, metavar="DB",
                     help="gain family: least attenuation across the band, dB (default 6)")
     no.add_argument("--max-hf-gain", type=float, default=6.0, metavar="DB",
-                    help="leadlag family: most gain the stage may add above the band, dB (default 6)")
+                    help="leadlag family, and any family with --free: most gain the stage (and the retuned "
+                         "loop) may add above the band, dB (default 6)")
     no.add_argument("--constraint", action="append", metavar="C",
                     help="loop constraints replacing the default margins (phase_margin>=30deg, gain_margin>=6dB)")
     no.add_argument("-o", "--output", metavar="F", type=_path("-o"), help="write the configuration with the notch")

@@ -601,6 +601,36 @@ def _stage_gain(stype: str, p: dict, w: np.ndarray) -> np.ndarray:
     return np.abs(horner(num, s) / horner(den, s))
 
 
+def _added_gain(design: Design, values: dict, w: np.ndarray) -> np.ndarray:
+    """|G_new(j w) / G(j w)| (P, len(w)): the gain a population of candidates adds to ``design``'s
+    controller, from the values of its controller keys (``controller.gain``, ``controller.stages.i.k``;
+    a stage index past the last is an added stage)."""
+    c = design.controller
+    P = max(np.size(v) for v in values.values())
+    out = np.ones((P, w.size))
+    if "controller.gain" in values and c.gain:
+        out *= np.abs(np.asarray(values["controller.gain"], float))[:, None] / abs(c.gain)
+    stages: dict[int, dict] = {}
+    for k, v in values.items():
+        parts = k.split(".")
+        if len(parts) == 4 and parts[:2] == ["controller", "stages"] and parts[2].isdigit():
+            stages.setdefault(int(parts[2]), {})[parts[3]] = np.broadcast_to(np.asarray(v, float), (P,))
+    for i, new in stages.items():
+        if i < len(c.stages):
+            old = c.stages[i]
+            if old.type in ("delay", "tf"):
+                continue
+            out *= _stage_gain(old.type, {**{k: np.full(P, float(x)) for k, x in old.params.items()}, **new}, w)
+            out /= _stage_gain(old.type, {k: np.array([float(x)]) for k, x in old.params.items()}, w)
+        else:
+            out *= _stage_gain(_ADDED_TYPE[frozenset(new)], new, w)
+    return out
+
+
+_ADDED_TYPE = {frozenset(("omega", "zeta_num", "zeta_den")): "notch",
+               frozenset(("omega_num", "zeta_num", "omega_den", "zeta_den")): "biquad"}
+
+
 def _roots_hz(coefs) -> list:
     r = np.roots(np.asarray(coefs, float))
     r = r[r.imag >= 0]
@@ -670,7 +700,7 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
 
     def extra(values):
         p = {k.rsplit(".", 1)[1]: values[k] for k in values if k.startswith(key + ".")}
-        out = {"hf_gain": 20 * np.log10(np.max(_stage_gain(stype, p, above), axis=1))}
+        out = {"hf_gain": 20 * np.log10(np.max(_added_gain(design, values, above), axis=1))}
         if family == "gain":
             out["band_gain"] = 20 * np.log10(np.max(_stage_gain(stype, p, inside), axis=1))
         return out
@@ -684,7 +714,7 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
     if "crossovers" not in names:
         cons.append(Constraint("crossovers", "<=", float(max(1, len(m0.crossovers_rad_s)))))
     cons.append(Constraint("band_worst_damping", ">=", BAND_MIN_DAMPING))    # the mode damped across the band
-    if family == "leadlag" and "hf_gain" not in names:
+    if (family == "leadlag" or loop_free) and "hf_gain" not in names:    # the loop's gain above the band
         cons.append(Constraint("hf_gain", "<=", max_hf_gain_db))
     if family == "gain" and "band_gain" not in names:
         cons.append(Constraint("band_gain", "<=", -attenuation_db))

@@ -245,7 +245,7 @@ def notch_table(d, n, before_bands, after_bands) -> str:
             ("phase margins [deg]", pms(m0), pms(m1)),
             ("gain margin up / down [dB]", f"{margin_text(m0.gain_margin_up_db, '')}/{margin_text(m0.gain_margin_down_db, '')}",
              f"{margin_text(m1.gain_margin_up_db, '')}/{margin_text(m1.gain_margin_down_db, '')}"),
-            ("stage gain above the band, most [dB]", "-", f"{float(r.after.metrics['hf_gain'][0]):.3g}"),
+            ("gain added above the band, most [dB]", "-", f"{float(r.after.metrics['hf_gain'][0]):.3g}"),
             (f"mode {n.mode} stable for frequencies", bands(before_bands), bands(after_bands)),
             ("constraints met", "yes" if r.before.violation[0] == 0 else "no", "yes" if r.feasible else "no")]
     lines.append(_columns(rows))
