@@ -14,7 +14,7 @@ ROOT = Path(dualspin.__file__).parent
 LAYERS = {
     "core": ["core"],
     "models": ["errors", "vehicle", "compensators", "plant", "margins"],
-    "io": ["units", "config", "output"],
+    "io": ["units", "display", "config", "output"],
     "params": ["params"],
     "results": ["results"],
     "studies": ["analysis", "sampled", "frequency", "sweep", "montecarlo", "simulate", "design", "paper",
@@ -22,6 +22,11 @@ LAYERS = {
     "ui": ["cli", "textout", "report", "plots", "progress", "__init__"],
 }
 RANK = {name: i for i, (layer, mods) in enumerate(LAYERS.items()) for name in mods}
+
+# The one exception: the result objects' notebook views (``Analysis.plot``, ``_repr_html_``, python-control
+# style) draw through ``plots`` and word the verdicts through ``textout``, imported inside those functions
+# only; a module-level import of these is still a violation (test_notebook_views_import_the_ui_at_call_time).
+NOTEBOOK_VIEWS = {("analysis", "plots"), ("analysis", "textout")}
 
 
 def _module_name(path: Path) -> str:
@@ -65,8 +70,18 @@ def _graph() -> dict[str, set[str]]:
         mod = _module_name(path)
         if mod.endswith("__init__") and mod != "__init__":
             mod = mod[: -len(".__init__")]
-        g[mod] = {m for m in _imports(path) if m != mod}
+        g[mod] = {m for m in _imports(path) if m != mod and (mod, m) not in NOTEBOOK_VIEWS}
     return g
+
+
+def test_notebook_views_import_the_ui_at_call_time():
+    """The NOTEBOOK_VIEWS edges exist only inside functions: never at a module's top level."""
+    for mod, ui in NOTEBOOK_VIEWS:
+        path = ROOT / f"{mod}.py"
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top = ast.Module(body=[n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom, ast.If, ast.Try))],
+                         type_ignores=[])
+        assert ui not in _imports(path, ast.unparse(top)), f"{mod} imports {ui} at module level"
 
 
 def test_every_module_has_a_layer():

@@ -421,12 +421,17 @@ def test_from_system_rejects_mimo(sys):
 
 @pytest.mark.parametrize("sys", [
     control.tf([1], [1, -0.5], dt=0.1),
-    control.tf([1], [1, -0.5], True),
     control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.01),
-], ids=["tf-dt-0.1", "tf-dt-True", "ss-dt-0.01"])
-def test_from_system_rejects_discrete_time(sys):
-    with pytest.raises(ControllerError, match="continuous"):
-        Controller.from_system(sys)
+], ids=["tf-dt-0.1", "ss-dt-0.01"])
+def test_from_system_takes_discrete_time_as_a_digital_controller(sys):
+    """A discrete system is a digital controller at its dt (tests/test_notebook_api.py has the details)."""
+    c = Controller.from_system(sys)
+    assert c.sampling is not None and c.sampling.sample_time == sys.dt
+
+
+def test_from_system_rejects_discrete_time_without_a_sample_time():
+    with pytest.raises(ControllerError, match="sample time"):
+        Controller.from_system(control.tf([1], [1, -0.5], True))
 
 
 @pytest.mark.parametrize("obj", [np.array([1.0, 2.0]), 3.0, "s+1"])

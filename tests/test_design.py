@@ -40,11 +40,26 @@ def test_toml_writer_round_trips_every_example(tmp_path):
         assert a.to_dict()["loop"] == b.to_dict()["loop"]
 
 
+def test_tune_keeps_the_default_crossover_limit(detuned, tmp_path):
+    """Without a crossover constraint the crossover stays at most 0.5 x the nutation frequency (the
+    paper's own design, at 0.74 x, lies beyond it), checked by analyze on the written file."""
+    out = tmp_path / "tuned.toml"
+    p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--free", "controller.stages.0.tau=0.3:10",
+             "--constraint", "phase_margin>=30deg", "--maxiter", "20", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "crossover<=" in p.stdout
+    d = load(out)
+    a = analyze(d.vehicle, d.controller).to_dict()
+    assert max(a["loop"]["crossovers_rad_s"]) <= 0.5 * a["nutation"]["root_frequency_rad_s"] * (1 + 1e-6)
+    assert a["loop"]["phase_margin_deg"] >= 30.0
+
+
 def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path):
     out = tmp_path / "tuned.toml"
     t0 = time.perf_counter()
     p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--free", "controller.stages.0.tau=0.3:10",
-             "--objective", "nutation", "--constraint", "phase_margin>=30deg", "-o", str(out))
+             "--objective", "nutation", "--constraint", "phase_margin>=30deg", "--constraint", "crossover<=1.2rad/s",
+             "-o", str(out))
     elapsed = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr
     assert elapsed < 60
@@ -132,7 +147,8 @@ def test_tune_robust_over_a_spin_rate_range():
     from dualspin.design import tune
     d = load_example("paper_despin")
     free = [parse_free(d, "controller.gain=0.2:2")]
-    cons = [parse_constraint("spin_rate=60rpm:80rpm"), parse_constraint("phase_margin>=30deg")]
+    cons = [parse_constraint("spin_rate=60rpm:80rpm"), parse_constraint("phase_margin>=30deg"),
+            parse_constraint("crossover<=1.2rad/s")]        # the paper's design (1.10 rad/s) is allowed
     r = tune(d, free, "nutation", cons, maxiter=15)
     assert r.feasible
     tuned = design_from_dict(r.raw)

@@ -79,8 +79,10 @@ def test_phase_notch_keeps_the_loop_and_damps_the_band(phase_notch):
 
 def test_json_names_every_free_variable_and_constraint(phase_notch):
     res, _ = phase_notch
-    assert [f["key"] for f in res["free"]] == ["omega", "zeta_den", "depth"]
-    assert all(set(f) >= {"value", "lo", "hi", "at_bound"} for f in res["free"])
+    assert list(res["free"]) == ["omega", "zeta_den", "depth"]
+    assert all(set(f) >= {"value", "lo", "hi", "at_bound"} for f in res["free"].values())
+    assert res["stage"]["type"] == "notch" and res["stage"]["zeros_hz"] == res["notch"]["zeros_hz"]
+    assert res["crossovers_rad_s"] == res["after"]["crossovers_rad_s"]
     names = {c.get("name") for c in res["constraints"]}
     assert {"phase_margin", "gain_margin", "crossover", "crossovers", "band_worst_damping"} <= names
     for c in res["constraints"]:
@@ -133,7 +135,7 @@ def test_tune_reports_a_bound(tmp_path):
     p = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:0.2", "--maxiter", "8", "--json")
     assert p.returncode == 0, p.stderr
     res = json.loads(p.stdout)
-    assert res["free"][0]["at_bound"] == "upper"
+    assert res["free"]["controller.gain"]["at_bound"] == "upper"
     t = _cli("tune", "paper_despin", "--free", "controller.gain=0.1:0.2", "--maxiter", "8")
     assert "(AT UPPER BOUND)" in t.stdout
 
@@ -228,7 +230,7 @@ def test_prolate_notch_with_the_lowpass_free_damps_the_band_with_one_crossover(p
     added = np.abs(d.controller(1j * w) / orig(1j * w))
     assert 20 * np.log10(added.max()) <= 12.0 + 1e-6
     assert 20 * np.log10(added.max()) == pytest.approx(res["after"]["metrics"]["hf_gain"], abs=0.05)
-    assert lp == pytest.approx(res["free"][-1]["value"], rel=1e-6) and res["free"][-1]["key"] == "controller.stages.2.omega"
+    assert lp == pytest.approx(res["free"]["controller.stages.2.omega"]["value"], rel=1e-6)
     m = rigid_loop_margins(d.vehicle.Izz_payload, d.controller)
     assert len(m.crossovers_rad_s) == 1
     assert res["after"]["crossovers_rad_s"] == pytest.approx(list(m.crossovers_rad_s), rel=1e-6)

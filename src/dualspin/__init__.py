@@ -7,12 +7,20 @@ drives the mode. This package computes the paper's closed forms (as
 published and corrected), the exact closed-loop roots, and reproduces its
 examples.
 
-Quick use::
+Quick use (in a notebook the results display as tables, ``a.plot()`` draws the loop):
 
-    import dualspin
-    d = dualspin.load_example("paper_despin")
-    a = dualspin.analyze(d.vehicle, d.controller)
-    a.nutation.tau_exact          # 131.0 s
+>>> import dualspin
+>>> d = dualspin.load_example("paper_despin")
+>>> a = dualspin.analyze(d.vehicle, d.controller, "example 1")
+>>> a
+<Analysis 'example 1': nutation tau 131 s (stable, loop damps), PM 43.6° at 1.1 rad/s>
+>>> round(a.nutation.tau_exact, 1), round(a.nutation.tau_closed_form, 1), round(a.nutation.tau_published, 1)
+(131.0, 132.0, 130.8)
+>>> a.nutation.to_dict()["verdict"]["loop_effect"]
+'damps'
+
+Every per-mode number is an attribute of the mode's result and a key of ``to_dict()`` (the
+``analyze --json`` object); see :func:`analyze`, :func:`load`, :class:`Controller`.
 """
 
 import importlib

@@ -11,6 +11,7 @@ number uses.
 
 from __future__ import annotations
 
+import html
 import math
 from dataclasses import dataclass, field, replace
 
@@ -77,7 +78,16 @@ class ClosedForm:
 
 @dataclass(frozen=True)
 class ModeRoot:
-    """The exact closed-loop root of one mode and how it was identified."""
+    """The exact closed-loop root of one mode and how it was identified (:func:`mode_roots`).
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> r = dualspin.analyze(d.vehicle, d.controller).nutation.exact
+    >>> r.name, round(r.tau, 2), r.method
+    ('nutation', 131.02, 'newton from the closed form')
+    """
 
     name: str
     root: complex              # upper half plane
@@ -96,9 +106,72 @@ class ModeRoot:
         return solve.damping_ratio_of_root(self.root)
 
 
+class _Column:
+    """A per-mode result read from the mode's row of the results table: ``result.<attribute>`` is
+    ``result.to_dict()[key]``. The one mechanism behind every per-mode attribute of
+    :class:`NutationResult` and :class:`FlexModeResult` (nothing is recomputed)."""
+
+    def __init__(self, key: str, doc: str):
+        self.key = key
+        self.__doc__ = f"{doc} (``to_dict()[{key!r}]``)"
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        return obj.data[self.key]
+
+
+def columns_of(cls) -> dict[str, str]:
+    """Attribute name -> results-table key of every per-mode attribute of a mode-result class.
+
+    Examples
+    --------
+    >>> from dualspin.analysis import FlexModeResult, columns_of
+    >>> columns_of(FlexModeResult)["tau_exact"]
+    'tau_exact_s'
+    """
+    return {n: d.key for k in reversed(cls.__mro__) for n, d in vars(k).items() if isinstance(d, _Column)}
+
+
+def _g(x, unit: str = "", fmt: str = ".3g") -> str:
+    """A headline number: 3 significant figures, '-' for a missing value."""
+    return "-" if x is None else f"{format(x, fmt)}{' ' + unit if unit else ''}"
+
+
 @dataclass(frozen=True)
 class ModeResult:
-    """One mode's results: its row of the results table and its verdict."""
+    """One mode's results: its row of the results table (``data``) and its verdict.
+
+    Every per-mode number is an attribute read from ``data`` (``to_dict()`` without the verdict);
+    those below are common to nutation and flexible modes. Times in s, damping ratios as fractions.
+    ``tau_*`` of nutation are the despin loop's own (Eq. 15); of a flexible mode they include its
+    structural damping (Eq. 25 with Eq. 20); ``*_net_*`` add passive / structural damping (Eqs. 20-21).
+
+    Attributes
+    ----------
+    name : str
+        ``"nutation"`` or ``"flex_modes.<i>"``.
+    data : dict
+        The mode's row of :mod:`dualspin.results` (keys as in ``analyze --json``).
+    verdict : dict
+        ``stable``, ``loop_effect`` (damps / drives / none), ``limited_by`` and ``advice``
+        (:func:`dualspin.results.verdict`).
+    closed_form : ClosedForm
+        The first-order interaction (Eqs. 13-17 / 25).
+    exact, net : ModeRoot
+        The exact closed-loop root, loop only and net.
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_pointing_no_notch")
+    >>> f = dualspin.analyze(d.vehicle, d.controller).modes[0]
+    >>> f.stable, f.verdict["loop_effect"], round(100 * f.damping_ratio_net_exact, 3)
+    (False, 'drives', -0.171)
+    """
 
     name: str
     data: dict = field(repr=False)
@@ -107,50 +180,162 @@ class ModeResult:
     exact: ModeRoot = field(repr=False)          # the loop-only root (nutation) / with structural damping (mode)
     net: ModeRoot = field(repr=False)            # the net root
 
-    @property
-    def tau_exact(self) -> float:
-        return self.data["tau_exact_s"]
+    tau_published = _Column("tau_published_s", "time constant, the paper's Eq. (15)/(25) as printed [s]")
+    tau_closed_form = _Column("tau_closed_form_s", "time constant, corrected first-order closed form [s]")
+    tau_exact = _Column("tau_exact_s", "time constant -1/Re s of the exact closed-loop root [s]")
+    tau_exact_eq24 = _Column("tau_exact_eq24_s", "time constant of the exact root of the Eq. (24) plant [s]")
+    tau_net_closed_form = _Column("tau_net_closed_form_s", "net time constant, closed form with Eqs. (20)-(21) [s]")
+    tau_net = _Column("tau_net_closed_form_s", "net time constant by Eqs. (20)-(21), as tau_net_closed_form [s]")
+    tau_net_exact = _Column("tau_net_exact_s", "net time constant of the exact root [s]")
+    damping_ratio_published = _Column("damping_ratio_published", "damping ratio of tau_published")
+    damping_ratio_closed_form = _Column("damping_ratio_closed_form", "damping ratio of tau_closed_form")
+    damping_ratio_exact = _Column("damping_ratio_exact", "damping ratio -Re s/|s| of the exact root")
+    damping_ratio_net_closed_form = _Column("damping_ratio_net_closed_form", "damping ratio of tau_net_closed_form")
+    damping_ratio_net_exact = _Column("damping_ratio_net_exact", "damping ratio of the exact net root")
+    gain = _Column("gain", "loop gain A = |H(s_o)| at the mode (Eq. 14)")
+    gain_bar = _Column("gain_bar", "A-bar = A/(1 - r) (or K/(1 - rho))")
+    phase_deg = _Column("phase_deg", "loop phase phi = arg H(s_o) in [0, 360) [deg]")
+    M = _Column("M", "M(A-bar, phi) of Eq. (16)")
+    phase_stabilizes = _Column("phase_stabilizes", "the phase rule 180 < phi < 360 deg (Eq. 17)")
+    root_frequency_rad_s = _Column("root_frequency_rad_s", "frequency of the open-loop root |s_o| [rad/s]")
+    loop_rate_per_s = _Column("loop_rate_per_s", "the loop's contribution to the decay rate [1/s]")
+    root_identification = _Column("root_identification", "how the exact root was identified")
+    root_separation = _Column("root_separation", "distance to the nearest other closed-loop root / |root|")
+    stable = _Column("stable", "net: the exact net root in the left half plane")
 
     @property
-    def damping_ratio_exact(self) -> float:
-        return self.data["damping_ratio_exact"]
-
-    @property
-    def tau_net_exact(self) -> float:
-        return self.data["tau_net_exact_s"]
-
-    @property
-    def damping_ratio_net_exact(self) -> float:
-        return self.data["damping_ratio_net_exact"]
-
-    @property
-    def stable(self) -> bool:
-        return self.data["stable"]
+    def label(self) -> str:
+        """A readable name (``Nutation``, ``Flexible mode 0 (15.547 Hz)``)."""
+        return self.name
 
     def to_dict(self) -> dict:
+        """The mode's object of ``analyze --json``: its row and its ``verdict``."""
         return {**self.data, "verdict": self.verdict}
 
-    def __repr__(self) -> str:
-        return (f"{type(self).__name__}({self.name}: tau_exact {self.tau_exact:.6g} s, damping "
-                f"{100 * self.damping_ratio_net_exact:.4g} % net, {'stable' if self.stable else 'UNSTABLE'}, "
-                f"loop {self.verdict['loop_effect']})")
+    def _state(self) -> str:
+        return f"{'stable' if self.stable else 'UNSTABLE'}, loop {self.verdict['loop_effect']}"
+
+    def _html_row(self) -> list[str]:
+        d = self.data
+        c = "r" if "r" in d else "rho"
+        return [self.label, f"{c} {d[c]:.4g}", f"{d['root_frequency_rad_s']:.5g}", f"{d['gain']:.4g}",
+                f"{d['phase_deg']:.1f}"] + [_g(d[k], fmt=".5g") for k in (
+                    "tau_published_s", "tau_closed_form_s", "tau_exact_s", "tau_net_exact_s")] + [
+                _g(100 * d[k], fmt=".4f") for k in ("damping_ratio_published", "damping_ratio_closed_form",
+                                                   "damping_ratio_exact", "damping_ratio_net_exact")] + [
+                "yes" if self.stable else "NO", self.verdict["loop_effect"], self.verdict["limited_by"]]
+
+    def _repr_html_(self) -> str:
+        """The mode's results and verdict as an HTML table (Jupyter)."""
+        return _html([self], None, type(self).__name__)
 
 
 class NutationResult(ModeResult):
-    """Nutation-mode interaction: closed forms, exact root, passive damping (Eqs. 11-23)."""
+    """Nutation-mode interaction: closed forms, exact root, passive damping (Eqs. 11-23).
+
+    Besides the attributes common to every mode (:class:`ModeResult`): ``r``, ``coupling``
+    (= r, Eq. 13), ``frequency_rad_s`` (omega_n, Eq. 5), ``tau_high_gain`` / ``tau_low_gain``
+    (the limits of Eq. 15), ``tau_passive`` and ``gyrostat_condition_met`` (Eq. 23; None without
+    passive damping).
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> n = dualspin.analyze(d.vehicle, d.controller).nutation
+    >>> n
+    <NutationResult nutation: tau 131 s (corrected 132 s, published 131 s), net tau 131 s, ζ 0.518 %: stable, loop damps>
+    >>> n.tau_exact == n.to_dict()["tau_exact_s"]
+    True
+    """
+
+    coupling = _Column("r", "coupling r = Ixz^2/(Izz^P Ixx) (Eq. 13)")
+    r = _Column("r", "coupling r = Ixz^2/(Izz^P Ixx) (Eq. 13)")
+    frequency_rad_s = _Column("frequency_rad_s", "nutation frequency omega_n (Eq. 5) [rad/s]")
+    tau_high_gain = _Column("tau_high_gain_s", "high-gain limit of Eq. (15) [s]")
+    tau_low_gain = _Column("tau_low_gain_s", "low-gain limit of Eq. (15) [s]")
+    tau_passive = _Column("tau_passive_s", "passive-damping time constant (None without) [s]")
+    gyrostat_condition_met = _Column("gyrostat_condition_met", "Eq. (23) by the closed form (None without passive damping)")
 
     @property
-    def tau_net(self) -> float:
-        """Eq. (21) on the corrected closed form (tau_dcs alone without passive damping)."""
-        return self.data["tau_net_s"]
+    def label(self) -> str:
+        return "Nutation"
+
+    def __repr__(self) -> str:
+        return (f"<{type(self).__name__} {self.name}: tau {_g(self.tau_exact, 's')} (corrected "
+                f"{_g(self.tau_closed_form, 's')}, published {_g(self.tau_published, 's')}), net tau "
+                f"{_g(self.tau_net_exact, 's')}, ζ {_g(100 * self.damping_ratio_net_exact, '%')}: {self._state()}>")
 
 
 class FlexModeResult(ModeResult):
-    """One flexible mode's interaction (Eqs. 24-25) with structural damping by Eq. (20)."""
+    """One flexible mode's interaction (Eqs. 24-25) with structural damping by Eq. (20).
+
+    Besides the attributes common to every mode (:class:`ModeResult`, the same as
+    :class:`NutationResult`'s): ``rho``, ``coupling`` (= rho = delta^2/Izz^P), ``frequency_hz``,
+    ``zeta_structural``, ``tau_dcs_published`` / ``tau_dcs_closed_form`` (the loop's interaction
+    alone, Eq. 25) and ``tau_structural``.
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_pointing")
+    >>> f = dualspin.analyze(d.vehicle, d.controller).flex_modes[0]
+    >>> f
+    <FlexModeResult flex_modes.0 at 15.5 Hz: ζ 0.439 % (corrected 0.44 %, published 0.542 %), net ζ 0.439 %: stable, loop damps>
+    >>> round(f.tau_exact, 3), f.stable
+    (2.171, True)
+    """
+
+    coupling = _Column("rho", "coupling rho = delta^2/Izz^P (Eq. 24)")
+    rho = _Column("rho", "coupling rho = delta^2/Izz^P (Eq. 24)")
+    frequency_hz = _Column("frequency_hz", "the mode's frequency omega_f / 2 pi (Eq. 24) [Hz]")
+    zeta_structural = _Column("zeta_structural", "structural damping ratio")
+    tau_dcs_published = _Column("tau_dcs_published_s", "the loop's interaction alone, Eq. (25) as printed [s]")
+    tau_dcs_closed_form = _Column("tau_dcs_closed_form_s", "the loop's interaction alone, corrected [s]")
+    tau_structural = _Column("tau_structural_s", "structural damping's time constant [s]")
 
     @property
-    def frequency_hz(self) -> float:
-        return self.data["frequency_hz"]
+    def label(self) -> str:
+        return f"Flexible mode {self.name.rsplit('.', 1)[-1]} ({self.frequency_hz:.5g} Hz)"
+
+    def __repr__(self) -> str:
+        z = lambda x: _g(100 * x, "%")  # noqa: E731
+        return (f"<{type(self).__name__} {self.name} at {_g(self.frequency_hz, 'Hz')}: ζ "
+                f"{z(self.damping_ratio_exact)} (corrected {z(self.damping_ratio_closed_form)}, published "
+                f"{z(self.damping_ratio_published)}), net ζ {z(self.damping_ratio_net_exact)}: {self._state()}>")
+
+
+# --- HTML (Jupyter) -----------------------------------------------------------------------------
+
+_HTML_HEADER = ("mode", "coupling", "|s_o| [rad/s]", "A", "φ [deg]", "τ published [s]", "τ corrected [s]",
+                "τ exact [s]", "τ net exact [s]", "ζ published [%]", "ζ corrected [%]", "ζ exact [%]",
+                "ζ net exact [%]", "stable", "loop", "limited by")
+
+
+def _html_table(header, rows, cls: str) -> str:
+    """An HTML table; every cell escaped."""
+    e = html.escape
+    head = "".join(f"<th>{e(str(h))}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _html(modes, loop, title: str, extra: str = "") -> str:
+    """The modes' results table, their verdicts (worded by :func:`dualspin.textout.verdict_summary`),
+    with ``loop`` (a ``loop`` object of ``analyze --json``) the loop's rows, then ``extra`` (HTML)."""
+    from .textout import loop_rows, verdict_summary    # the ui layer words the verdicts (notebook view)
+
+    e = html.escape
+    parts = [f"<div><strong>{e(title)}</strong>", _html_table(_HTML_HEADER, [m._html_row() for m in modes],
+                                                             "dualspin-modes")]
+    items = []
+    for m in modes:
+        head, bullets = verdict_summary(m.label, m.to_dict())
+        items.append(f"<li>{e(head)}<ul>" + "".join(f"<li>{e(b)}</li>" for b in bullets) + "</ul></li>")
+    parts.append(f'<ul class="dualspin-verdicts">{"".join(items)}</ul>')
+    if loop is not None:
+        parts.append(_html_table(("loop (rigid-body H = G/(Izz^P s^2))", ""), loop_rows(loop), "dualspin-loop"))
+    return "".join(parts) + extra + "</div>"
 
 
 @dataclass(frozen=True)
@@ -189,6 +374,16 @@ class LoopResult:
     With a digital controller ``sampled.loop`` has the same keys for the discrete loop (Tustin
     controller, payload under the zero-order hold with the computation delay; frequencies up to
     pi/T; the closed-loop verdict from the z-domain roots; unstable means |z| >= 1).
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> lp = dualspin.analyze(d.vehicle, d.controller).loop
+    >>> lp
+    <LoopResult: PM 43.6° at 1.1 rad/s, GM +10 / -21 dB, 9 closed-loop roots>
+    >>> round(lp.to_dict()["phase_margin_deg"], 2), lp.closed_loop_stable
+    (43.63, True)
     """
 
     eigenvalues: np.ndarray
@@ -208,10 +403,59 @@ class LoopResult:
         """The ``loop`` object of ``analyze --json`` (keys in the class docstring)."""
         return loop_dict(self.eigenvalues, self.margins)
 
+    def _headline(self) -> str:
+        m = self.margins
+        out = "" if self.closed_loop_stable else "closed loop UNSTABLE, "
+        if not m.rigid_loop_stable:
+            return out + "rigid loop unstable (no margins)"
+        return out + f"PM {_g(m.phase_margin_deg)}° at {_g(m.crossover_rad_s, 'rad/s')}"
+
+    def __repr__(self) -> str:
+        m = self.margins
+        gm = (f", GM +{_g(m.gain_margin_up_db)} / -{_g(m.gain_margin_down_db)} dB" if m.rigid_loop_stable else "")
+        return f"<LoopResult: {self._headline()}{gm}, {self.eigenvalues.size} closed-loop roots>"
+
+
+MAX_REPR_MODES = 4      # flexible modes listed in ``repr(Analysis)``
+MAX_REPR_NAME = 100     # characters of the name shown there
+
 
 @dataclass(frozen=True)
 class Analysis:
-    """Result of :func:`analyze`; ``to_dict()`` gives the JSON object of the contract."""
+    """Result of :func:`analyze`: every mode's results and verdict, and the loop's.
+
+    Attributes
+    ----------
+    vehicle : DualSpinVehicle
+    controller : Controller
+        The design analysed (a python-control controller as converted by :func:`as_controller`).
+    nutation : NutationResult or None
+        None for a single-axis body.
+    flex_modes : list of FlexModeResult
+    loop : LoopResult
+        Closed-loop stability and the rigid-body loop's margins.
+    name : str
+    sampled : dict or None
+        With a digital controller, the z-domain results (``analyze --json``'s ``sampled``).
+    columns : dict
+        The one-point results table (:mod:`dualspin.results`) every number above is read from.
+
+    Notes
+    -----
+    ``to_dict()`` is the ``analyze --json`` object; ``repr`` gives the headline numbers (net exact
+    tau or damping ratio, verdict, phase margin), ``_repr_html_`` a table for Jupyter and
+    :meth:`plot` a Bode, Nichols or root-locus figure.
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> a = dualspin.analyze(d.vehicle, d.controller, "example 1")
+    >>> a
+    <Analysis 'example 1': nutation tau 131 s (stable, loop damps), PM 43.6° at 1.1 rad/s>
+    >>> a.modes[0] is a.nutation, a.loop.closed_loop_stable
+    (True, True)
+    """
 
     vehicle: DualSpinVehicle = field(repr=False)
     controller: Controller = field(repr=False)
@@ -235,6 +479,77 @@ class Analysis:
             "sampled": self.sampled,
             "models": MODELS,
         }
+
+    def __repr__(self) -> str:
+        name = self.name if len(self.name) <= MAX_REPR_NAME else self.name[:MAX_REPR_NAME - 3] + "..."
+        parts = [f"nutation tau {_g(self.nutation.tau_net_exact, 's')} ({self.nutation._state()})"] \
+            if self.nutation else []
+        parts += [f"flex {i}: ζ {_g(100 * f.damping_ratio_net_exact, '%')} ({f._state()})"
+                  for i, f in enumerate(self.flex_modes[:MAX_REPR_MODES])]
+        if len(self.flex_modes) > MAX_REPR_MODES:
+            parts.append(f"{len(self.flex_modes) - MAX_REPR_MODES} more flex modes")
+        parts.append(self.loop._headline())
+        if self.sampled:
+            parts.append(f"sampled T {self.sampled['sample_time_s']:g} s: "
+                         f"{'stable' if self.sampled['closed_loop_stable'] else 'UNSTABLE'}")
+        return f"<Analysis {name!r}: {', '.join(parts)}>"
+
+    def _repr_html_(self) -> str:
+        """The results of every mode, their verdicts and the loop's margins as HTML (Jupyter)."""
+        sampled = ""
+        if self.sampled:
+            rows = [[m["name"]] + [_g(m[k], fmt=".5g") for k in ("tau_exact_s", "tau_net_exact_s", "tau_closed_form_s",
+                                                                 "tau_continuous_exact_s")]
+                    + ["yes" if m["stable"] else "NO"] for m in self.sampled["modes"]]
+            sampled = _html_table((f"sampled, T = {self.sampled['sample_time_s']:g} s", "τ exact, z [s]",
+                                  "τ net exact, z [s]", "τ sampled closed form [s]", "τ continuous exact [s]",
+                                  "stable"), rows, "dualspin-sampled")
+        return _html(self.modes, self.loop.to_dict(), self.name or "dualspin analysis", sampled)
+
+    def plot(self, kind: str = "bode", key: str = "controller.gain"):
+        """A figure of the design (python-control style: :func:`analyze` computes, this draws).
+
+        Parameters
+        ----------
+        kind : {"bode", "nichols", "locus"}
+            The Bode plot or Nichols chart of the loop H(jw) = G/(Izz^P s^2) with the modes marked
+            and the damping band 180-360 deg shaded, or the root locus of every mode's exact net root.
+            With a digital controller they show the continuous equivalent.
+        key : str
+            For ``"locus"``: the dotted parameter varied from 0.1 to 10 times its value.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises
+        ------
+        ValueError
+            An unknown ``kind``.
+        ConfigError
+            ``key`` is not a parameter of the design (a python-control controller has no
+            ``controller.gain``: vary a vehicle key).
+
+        Examples
+        --------
+        >>> import dualspin
+        >>> d = dualspin.load_example("paper_despin")
+        >>> fig = dualspin.analyze(d.vehicle, d.controller).plot("nichols")
+        >>> len(fig.axes)
+        1
+        """
+        from . import plots                      # the ui layer draws (notebook view)
+        from .config import Design
+        from .frequency import loop_response, root_locus
+
+        design = Design(self.name, self.vehicle, self.controller, {})
+        if kind == "bode":
+            return plots.bode_figure(loop_response(design))
+        if kind == "nichols":
+            return plots.nichols_figure(loop_response(design))
+        if kind == "locus":
+            return plots.locus_figure(root_locus(design, key))
+        raise ValueError(f"kind must be 'bode', 'nichols' or 'locus', got {kind!r}")
 
 
 def _mode_root(r, i=0) -> ModeRoot:
@@ -276,8 +591,10 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
     ----------
     vehicle : DualSpinVehicle
         Mass properties, rotor spin, flexible modes and passive damping (SI).
-    controller : Controller or python-control system
-        The despin controller G(s), T_z = -G(s) theta_z.
+    controller : Controller or control.LTI
+        The despin controller G(s), T_z = -G(s) theta_z (Eq. 10). A python-control system is
+        converted by :meth:`Controller.from_system`: a discrete one (``dt`` > 0) is a digital
+        controller at that sample time, as a continuous G(s) with ``controller.sample_time``.
     name : str
         A label carried into the result.
 
@@ -289,12 +606,31 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
         a verdict; ``loop`` with the closed-loop stability and the rigid-loop margins; ``sampled``
         for a digital controller. ``to_dict()`` is the ``analyze --json`` object.
 
+    Raises
+    ------
+    ControllerError
+        A python-control system that is not SISO or not proper, or a discrete one without an exact
+        continuous equivalent (:func:`dualspin.compensators.inverse_tustin`).
+    ConfigError
+        With a digital controller, a sample time that puts nutation above the Nyquist frequency.
+
     Examples
     --------
     >>> import dualspin
     >>> d = dualspin.load_example("paper_despin")
-    >>> round(dualspin.analyze(d.vehicle, d.controller).nutation.tau_exact, 1)
+    >>> a = dualspin.analyze(d.vehicle, d.controller)
+    >>> round(a.nutation.tau_exact, 1), round(a.nutation.tau_published, 1), a.nutation.verdict["loop_effect"]
+    (131.0, 130.8, 'damps')
+
+    A python-control controller, and the same one sampled at 0.1 s (Tustin):
+
+    >>> import control
+    >>> G = d.controller.tf
+    >>> round(dualspin.analyze(d.vehicle, G).nutation.tau_exact, 1)
     131.0
+    >>> s = dualspin.analyze(d.vehicle, control.sample_system(G, 0.1, method="tustin")).sampled
+    >>> s["sample_time_s"], round(s["modes"][0]["tau_exact_s"], 1)
+    (0.1, 120.4)
     """
     c = as_controller(controller)
     v = vehicle
@@ -346,16 +682,79 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
 
 
 def closed_loop_eigenvalues(vehicle: DualSpinVehicle, controller, passive: bool = True) -> np.ndarray:
-    """All closed-loop roots of the state-space loop (Eqs. 1-4 + modes + controller) of one design,
-    a delay by its Pade approximant refined on the exact equation (:func:`dualspin.core.solve.closed_loop_eigenvalues`)."""
+    """All closed-loop roots of the state-space loop (Eqs. 1-4 + modes + controller) of one design.
+
+    A delay enters by its Pade approximant, the roots then refined on the exact characteristic
+    equation (:func:`dualspin.core.solve.closed_loop_eigenvalues`). A digital controller's continuous
+    equivalent is used (its z-domain roots are ``analyze(...).sampled``).
+
+    Parameters
+    ----------
+    vehicle : DualSpinVehicle
+    controller : Controller or control.LTI
+    passive : bool
+        Include passive damping (and a damper); without it, the loop-only roots.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex roots [1/s], every one of the coupled closed loop.
+
+    Raises
+    ------
+    ControllerError
+        An unusable python-control system (:meth:`Controller.from_system`).
+
+    Examples
+    --------
+    >>> import numpy as np, dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> e = dualspin.closed_loop_eigenvalues(d.vehicle, d.controller)
+    >>> e.size, bool(np.all(e.real < 0))
+    (9, True)
+    >>> complex(np.round(e[np.argmin(abs(e - 1.47j))], 4))     # the nutation root
+    (-0.0076+1.473j)
+    """
     return solve.closed_loop_eigenvalues(one_point(vehicle, as_controller(controller)), passive)[0]
 
 
 def mode_roots(vehicle: DualSpinVehicle, controller, model: str = "coupled", passive: bool = True,
                force_continuation: bool = False) -> list[ModeRoot]:
-    """Exact closed-loop root of every mode (nutation first, then each flexible mode) of one design:
-    the N = 1 case of :func:`dualspin.core.solve.exact_roots`. ``model`` is ``"coupled"`` (the
-    state-space plant) or ``"eq24"`` (the paper's product of dipoles)."""
+    """Exact closed-loop root of every mode (nutation first, then each flexible mode) of one design.
+
+    The N = 1 case of :func:`dualspin.core.solve.exact_roots`: Newton from the corrected closed form,
+    continuation in the coupling where Newton is doubtful, confirmed on the closed-loop eigenvalues.
+
+    Parameters
+    ----------
+    vehicle : DualSpinVehicle
+    controller : Controller or control.LTI
+    model : {"coupled", "eq24"}
+        The coupled state-space plant (Eqs. 1-4 with hybrid-coordinate modes) or the paper's
+        Eq. (24) product of dipoles.
+    passive : bool
+        Include passive damping (when the vehicle has any): the net roots.
+    force_continuation : bool
+        Identify every root by continuation in the coupling (no Newton).
+
+    Returns
+    -------
+    list of ModeRoot
+        Each mode's root (upper half plane), how it was identified, and its separation.
+
+    Raises
+    ------
+    ControllerError
+        An unusable python-control system (:meth:`Controller.from_system`).
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_pointing")
+    >>> (r,) = dualspin.mode_roots(d.vehicle, d.controller)
+    >>> r.name, complex(round(r.root.real, 3), round(r.root.imag, 2)), round(r.damping_ratio, 5)
+    ('flex_modes.0', (-0.461+104.98j), 0.00439)
+    """
     b, _ = solve.repeated_modes(one_point(vehicle, as_controller(controller)))
     passive = passive and b.has_passive
     eig = solve.closed_loop_eigenvalues(b, passive) if model == "coupled" else None

@@ -121,7 +121,8 @@ def cmd_sweep(args) -> int:
     from . import sweep as sw
     from .config import load
     from .progress import Progress
-    from .units import shorten, si_unit
+    from .display import pretty
+    from .units import shorten
 
     d = load(args.config)
     axes = [sw.parse_vary(d, v) for v in args.vary]
@@ -163,7 +164,9 @@ def cmd_sweep(args) -> int:
             result = sw.SweepResult(axes, columns, bf.found, args.exact)
         if args.plot:  # drawn before the CSV is committed: a failure leaves neither file
             from . import plots
-            fig = plots.sweep_figure(result, args.y, title=d.name)
+            from .params import design_parameters
+            fig = plots.sweep_figure(result, args.y, title=d.name, display=_display(args, d, axes),
+                                     design_point=design_parameters(d))
             target = Path(args.plot)
             part = plots.save(fig, target, commit=False, option="--plot")
         commit_all([sink, part])   # both or neither
@@ -175,23 +178,29 @@ def cmd_sweep(args) -> int:
         return 0
     print(f"{d.name}: {total} points ({' x '.join(f'{a.key}[{a.n}]' for a in axes)}), "
           f"{'exact roots + closed form' if args.exact else 'closed form'}, {elapsed:.2f} s")
+    D = _display(args, d, axes)
     if result is not None and total <= 60:
         show = [a.key for a in axes] + [k for k in result.columns if k.endswith(SHOWN + (".stable",))]
-        print("  ".join(f"{k:>22}" for k in show))
+        head = [k + (f" [{pretty(D.unit(k))}]" if D.unit(k) else "") for k in show]
+        width = [max(16, len(h)) for h in head]
+        print("  ".join(f"{h:>{w}}" for h, w in zip(head, width)))
         for row in zip(*[result.columns[k].tolist() for k in show]):
-            print("  ".join(f"{fmt_cell(v):>22}" for v in row))
+            print("  ".join(f"{fmt_cell(v if isinstance(v, bool) else D.value(k, v)):>{w}}"
+                            for k, v, w in zip(show, row, width)))
+        print("  columns: " + "; ".join(f"{k}: {D.label(k)}" for k in show))
     else:
         s = summ.to_dict()
         for k, n in s["unstable_points"].items():
             print(f"  {k}: {n} of {s['points']} points unstable")
         for k, (lo, hi) in s["ranges"].items():
             if k.endswith(SHOWN):
-                print(f"  {k}: {lo:.6g} .. {hi:.6g}")
-    units = {a.key: si_unit(a.kind) for a in axes}
+                u = pretty(D.unit(k))
+                print(f"  {k}: {D.value(k, lo):.6g} .. {D.value(k, hi):.6g}{' ' + u if u else ''}  "
+                      f"({D.label(k, unit=False)})")
     for b in bf.found[:50]:
-        at = ", ".join(f"{k}={v:.6g}" for k, v in b["at"].items())
+        at = ", ".join(f"{k} = {D.text(k, v, '{:.6g}')}" for k, v in b["at"].items())
         print(f"  boundary: {b['result']} changes sign ({b['direction']}) at {b['key']} = "
-              f"{b['crossing']:.6g} {units[b['key']]}{' where ' + at if at else ''}")
+              f"{D.text(b['key'], b['crossing'], '{:.6g}')}{' where ' + at if at else ''}")
     if len(bf.found) > 50:
         print(f"  ... {len(bf.found) - 50} more boundaries (see --json)")
     if args.csv:
@@ -204,10 +213,8 @@ def cmd_sweep(args) -> int:
 def cmd_montecarlo(args) -> int:
     from .output import dumps
     from . import montecarlo as mc
-    from .params import parameter_kind
     from .config import load
     from .progress import Progress
-    from .units import si_unit
 
     d = load(args.config)
     disps = [mc.parse_disperse(d, x) for x in args.disperse]
@@ -220,19 +227,20 @@ def cmd_montecarlo(args) -> int:
     out = r.to_dict()
     print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, "
           f"{'exact roots' if out['exact'] else 'closed form'}")
+    D = _display(args, d, disps)
     for disp in out["dispersions"]:
-        unit = si_unit(parameter_kind(d, disp["key"]))
-        print("  " + ", ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{v}" for k, v in disp.items())
-              + f" [{unit}]")
+        key = disp["key"]
+        print("  " + ", ".join(f"{k} {D.text(key, v, '{:.6g}')}" if isinstance(v, float) else f"{v}"
+                               for k, v in disp.items()))
     for k, p in out["p_unstable"].items():
         print(f"  P(unstable) {k}: {p:.4%}")
     for k, q in out["percentiles"].items():
-        print(f"  {k}: " + ", ".join(f"p{p} {v:.5g}" if v is not None else f"p{p} -" for p, v in q.items()))
+        print(f"  {k}: " + ", ".join(f"p{p} {D.text(k, v, '{:.5g}')}" for p, v in q.items()))
     for k, worst in out["worst"].items():
         print(f"  {len(worst)} least net-damped samples, {k}:")
         for w in worst:
-            print("    " + ", ".join(f"{a} {b:.6g}" for a, b in w.items() if a != "index")
-                  + f" (sample {w['index']})")
+            print("    " + ", ".join(f"{a} {D.text(a if '.' in a else f'{k}.{a}', b, '{:.6g}')}"
+                                     for a, b in w.items() if a != "index") + f" (sample {w['index']})")
     if out["rejected"]:
         print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
     return 0
@@ -277,8 +285,8 @@ def cmd_simulate(args) -> int:
             sink.write({}, r.columns())
         if args.plot:
             from . import plots
-            part = plots.save(plots.transient_figure(r, title=f"{d.name}: {r.model} simulation"), args.plot,
-                              commit=False, option="--plot")
+            part = plots.save(plots.transient_figure(r, title=d.name, vehicle=d.vehicle, display=_display(args, d)),
+                              args.plot, commit=False, option="--plot")
         commit_all([sink, part])
     except BaseException:
         abort_all([sink, part])
@@ -342,7 +350,7 @@ def cmd_report(args) -> int:
     _check_outputs(args, "output")
     with Progress(10, "report", delay=0.0) as prog:
         review = build_review(d, prog, simulate_model=args.model, locus_key=args.locus)
-        text = render_html(review, prog)
+        text = render_html(review, prog, _display(args, d))
     write_atomic(out, text, "-o")
     print(f"wrote {out} ({len(text) / 1e6:.1f} MB, self-contained)")
     return 0
@@ -377,7 +385,7 @@ def cmd_tune(args) -> int:
         if over:
             print("  worst case (after) at " + ", ".join(f"{k} = {v:.6g}" for k, v in r.after.worst_case().items())
                   + " (SI)")
-    return _write_design(r, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint", args.json)
+    return _write_design(r, d, r.raw, args.output, f"# tuned by dualspin tune from {d.source}", "--constraint", args.json)
 
 
 def _design_warnings(d) -> None:
@@ -386,16 +394,19 @@ def _design_warnings(d) -> None:
         print(f"dualspin: warning: {w}", file=sys.stderr)
 
 
-def _write_design(r, raw: dict, output, header: str, key: str, json_out: bool = False) -> int:
-    """Refuse an infeasible result (the best found is already printed), else write the configuration."""
-    from .config import to_toml
+def _write_design(r, before, raw: dict, output, header: str, key: str, json_out: bool = False) -> int:
+    """Refuse an infeasible result (the best found is already printed), else write the configuration:
+    the input file with the changed values replaced, its comments, order and units kept."""
+    from .config import source_text, to_toml, updated_toml
     from .output import write_atomic
 
     if not r.feasible:
         raise DualSpinError("no design meets the constraints; best found above: " + "; ".join(r.failed_constraints()),
                             key)
     if output:
-        write_atomic(Path(output), header + "\n" + to_toml(raw), "-o")
+        text = source_text(before)
+        body = updated_toml(text, before.raw, raw) if text is not None else to_toml(raw)
+        write_atomic(Path(output), header + "\n" + body, "-o")
         print(f"  wrote {output}", file=sys.stderr if json_out else sys.stdout)   # stdout stays one JSON document
     return 0
 
@@ -441,7 +452,7 @@ def cmd_notch(args) -> int:
         print(notch_table(d, n, before, after))
         for h in n.hints:
             print(f"  hint: {h}")
-    return _write_design(n.tune, n.design.raw, args.output, f"# notch designed by dualspin notch from {d.source}",
+    return _write_design(n.tune, d, n.design.raw, args.output, f"# notch designed by dualspin notch from {d.source}",
                          "--band", args.json)
 
 
@@ -453,7 +464,7 @@ def cmd_analyze(args) -> int:
 
     d = load(args.config)
     a = analyze(d.vehicle, d.controller, d.name)
-    print(dumps(a.to_dict()) if args.json else analysis_text(a))
+    print(dumps(a.to_dict()) if args.json else analysis_text(a, _display(args, d)))
     return 0
 
 
@@ -510,6 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("config", metavar="CONFIG",
                    help="TOML configuration (or a packaged example name, e.g. paper_despin)")
     a.add_argument("--json", action="store_true", help="print the JSON object (docs/reference.md)")
+    _units_arg(a)
     a.set_defaults(func=cmd_analyze)
 
     r = sub.add_parser("reproduce", help="the paper's examples: table of paper vs computed",
@@ -533,6 +545,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the result against the first key (PNG/SVG/PDF)")
     s.add_argument("--y", metavar="COLUMN", help="result column to plot (default: nutation tau or mode damping)")
     _parallel_args(s)
+    _units_arg(s)
+    _keys_epilog(s)
     s.set_defaults(func=cmd_sweep)
 
     sm = sub.add_parser("simulate", help="time simulation (linear or nonlinear) and the fitted decay",
@@ -553,6 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--json", action="store_true", help="print the JSON result")
     sm.add_argument("--csv", metavar="F", type=_path("--csv"), help="write the time histories to F")
     sm.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the time histories (PNG/SVG/PDF)")
+    _units_arg(sm)
     sm.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("report", help="one self-contained HTML design report with plots",
@@ -565,6 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--locus", default="controller.gain", metavar="KEY",
                     help="parameter of the root locus, 0.1x to 10x nominal (default controller.gain; e.g. "
                          "vehicle.spin_rate, vehicle.Ixz_payload)")
+    _units_arg(rp)
     rp.set_defaults(func=cmd_report)
 
     tu = sub.add_parser("tune", help="automatic loop tuning (global then local search, exact roots)",
@@ -576,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--constraint", action="append", metavar="C",
                     help="phase_margin>=30deg, gain_margin>=6dB, crossover<=2rad/s, stable_band=10Hz:40Hz, "
                          "spin_rate=60rpm:80rpm (repeatable). Without a crossover constraint the crossover is "
-                         "kept at most 0.8 x the nutation frequency |s_o| and 0.5 x the lowest flexible mode's")
+                         "kept at most 0.5 x the nutation frequency |s_o| and 0.5 x the lowest flexible mode's")
     tu.add_argument("-o", "--output", metavar="tuned.toml", type=_path("-o"), help="write the tuned configuration")
     tu.add_argument("--seed", type=_seed("--seed"), default=0)
     tu.add_argument("--maxiter", type=_positive_int("--maxiter"), default=60, help="global-search generations")
@@ -584,6 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--over", action="append", metavar="KEY=LO:HI",
                     help="an uncertain key and its range with units (repeatable): the objective and every "
                          "constraint hold at the worst of the box's corners and 4 interior points")
+    _units_arg(tu)
+    _keys_epilog(tu)
     tu.set_defaults(func=cmd_tune)
 
     no = sub.add_parser("notch", help="design a notch stage that damps one mode over a frequency band",
@@ -618,6 +636,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "controller.stages.2.omega=10rad/s:40rad/s when a low-pass inside the band lags the "
                          "loop there more than a notch can undo (notch names such stages when it fails)")
     no.add_argument("--seed", type=_seed("--seed"), default=0)
+    _units_arg(no)
+    _keys_epilog(no)
     no.set_defaults(func=cmd_notch)
 
     m = sub.add_parser("montecarlo", help="dispersed parameters: P(unstable), percentiles, worst cases",
@@ -630,8 +650,33 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--closed-form", action="store_true", help="closed forms only (no exact roots)")
     m.add_argument("--json", action="store_true", help="print the JSON summary")
     _parallel_args(m)
+    _units_arg(m)
+    _keys_epilog(m)
     m.set_defaults(func=cmd_montecarlo)
     return p
+
+
+def _keys_epilog(p) -> None:
+    import argparse
+
+    from .display import keys_help
+
+    p.epilog = keys_help()
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
+def _units_arg(p) -> None:
+    p.add_argument("--units", choices=["input", "si", "imperial"], default="input",
+                   help="display units: input (each key in the unit the configuration or command line gave it; "
+                        "results in the input's unit system, the default), si or imperial")
+
+
+def _display(args, d, axes=()):
+    """The :class:`dualspin.display.Display` of a command: ``--units``, the file's units, and the units
+    the command line gave swept keys."""
+    from .display import Display
+
+    return Display(d.raw, getattr(args, "units", "input"), {a.key: a.unit for a in axes if a.unit})
 
 
 def _parallel_args(p) -> None:

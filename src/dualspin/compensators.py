@@ -20,18 +20,20 @@ delay     exp(-s T)                                               time
 tf        num(s) / den(s), SI coefficients, highest power first   num, den
 ========  ======================================================  =========================
 
-Any user-made SISO continuous-time python-control system is accepted too
-(:meth:`Controller.from_system`).
+Any user-made SISO python-control system is accepted too (:meth:`Controller.from_system`); a
+discrete one (``dt`` > 0) is a digital controller at that sample time (:func:`inverse_tustin`).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import control
 import numpy as np
+from scipy.signal import BadCoefficients
 
 from .core.controller import PADE_ORDER, stage_coefficients
 from .errors import ControllerError
@@ -169,7 +171,40 @@ class Controller:
 
     @classmethod
     def from_stages(cls, gain: float, stages=(), sampling: "Sampling | None" = None) -> "Controller":
-        """Compose ``gain`` (N m/rad) and stages in series (config ``[controller]``)."""
+        """Compose ``gain`` and stages in series: G(s) = gain * prod(stages) * exp(-s delay) (Eq. 10).
+
+        The configuration's ``[controller]`` table builds its controller with this.
+
+        Parameters
+        ----------
+        gain : float
+            The loop gain in N m/rad (SI), non-zero and finite.
+        stages : sequence of Stage or dict
+            Series stages (the module's table); a dict is ``{"type": ..., <SI parameters>}``.
+        sampling : Sampling, optional
+            A digital controller: the stages discretised by Tustin's rule at ``sampling.sample_time``.
+
+        Returns
+        -------
+        Controller
+
+        Raises
+        ------
+        ControllerError
+            A zero gain, an unknown stage type, a missing or invalid stage parameter (naming the key
+            ``controller.stages.<i>.<key>``), or an improper G(s).
+
+        Examples
+        --------
+        >>> from dualspin import Controller
+        >>> c = Controller.from_stages(2.0, [{"type": "lead", "tau": 3.0}, {"type": "lowpass1", "omega": 5.0}])
+        >>> c.num.tolist(), c.den.tolist()
+        ([30.0, 10.0], [1.0, 5.0])
+        >>> Controller.from_stages(2.0, [{"type": "lead", "tau": -1.0}])
+        Traceback (most recent call last):
+        ...
+        dualspin.errors.ControllerError: controller.stages.0.tau: must be positive, got -1.0
+        """
         raise_first([gain_check(gain)], ControllerError)
         stages = tuple(s if isinstance(s, Stage) else Stage(s["type"], dict(s)) for s in stages)
         num, den, delay = np.array([float(gain)]), np.array([1.0]), 0.0
@@ -183,16 +218,74 @@ class Controller:
         return cls(num, den, delay, float(gain), stages, sampling)
 
     @classmethod
-    def from_system(cls, sys, delay: float = 0.0) -> "Controller":
-        """Accept any SISO continuous-time python-control system as G(s)."""
+    def from_system(cls, sys, delay: float = 0.0, compute_delay: float = 0.0) -> "Controller":
+        """A SISO python-control system as the despin controller, continuous or discrete.
+
+        A continuous system is G(s). A discrete one (``sys.dt > 0``, e.g. from
+        ``control.sample_system(G, T, "tustin")``) is a digital controller G_d(z) at the sample time
+        T = ``sys.dt``: it becomes the continuous G(s) whose Tustin discretisation is G_d (the inverse
+        bilinear map s = (2/T)(z - 1)/(z + 1), :func:`inverse_tustin`) with
+        ``Sampling(T, compute_delay)``, so that it is analysed exactly as the same G(s) with
+        ``controller.sample_time = T`` (the ``sampled`` section from G_d itself, the other sections from
+        its continuous equivalent).
+
+        Parameters
+        ----------
+        sys : control.LTI
+            A SISO ``TransferFunction`` or ``StateSpace``, continuous (``dt`` 0 or None) or discrete
+            (``dt`` > 0).
+        delay : float
+            A transport delay of the continuous G(s) [s] (continuous systems only).
+        compute_delay : float
+            The computation delay of a discrete controller, in [0, T] [s].
+
+        Returns
+        -------
+        Controller
+            ``gain`` None and no stages; ``sampling`` set for a discrete system.
+
+        Raises
+        ------
+        ControllerError
+            Not a python-control system, not SISO, not proper (not causal), a discrete system with an
+            unspecified sample time (``dt=True``), with a pole at z = -1 (no continuous equivalent), or
+            with a transport ``delay``.
+
+        Examples
+        --------
+        >>> import control
+        >>> from dualspin import Controller
+        >>> G = control.tf([6.0, 2.0], [1.0, 5.0])
+        >>> Controller.from_system(G).num
+        array([6., 2.])
+        >>> Gz = control.sample_system(G, 0.1, method="tustin")
+        >>> c = Controller.from_system(Gz)
+        >>> c.sampling.sample_time, c.num.round(9).tolist()
+        (0.1, [6.0, 2.0])
+        """
         if not isinstance(sys, control.LTI):
             raise ControllerError(f"expected a python-control system, got {type(sys).__name__}", "controller")
         if sys.ninputs != 1 or sys.noutputs != 1:
             raise ControllerError("the controller must be SISO", "controller")
         if not sys.isctime():
-            raise ControllerError("the controller must be continuous-time", "controller")
+            return cls._from_discrete(sys, delay, compute_delay)
+        if compute_delay:
+            raise ControllerError("compute_delay applies to a discrete controller only (dt > 0)", "controller")
         tf = control.tf(sys)
         return cls(np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float), float(delay))
+
+    @classmethod
+    def _from_discrete(cls, sys, delay: float, compute_delay: float) -> "Controller":
+        """The digital controller ``sys`` (dt > 0): its continuous equivalent with its Sampling."""
+        if sys.dt is True or not sys.dt > 0:
+            raise ControllerError("a discrete controller needs its sample time: give dt in seconds "
+                                  "(control.tf(num, den, T))", "controller")
+        if delay:
+            raise ControllerError("a transport delay of a discrete controller: give compute_delay (at most one "
+                                  "sample) or poles at z = 0", "controller")
+        T = float(sys.dt)
+        num, den = inverse_tustin(sys)
+        return cls(num, den, 0.0, sampling=Sampling(T, float(compute_delay)))
 
     @cached_property
     def tf(self) -> control.TransferFunction:
@@ -243,6 +336,96 @@ class Sampling:
         if self.prewarp is not None and not (0 < self.prewarp < math.pi / T):
             raise ControllerError(f"must be positive and below the Nyquist rate pi/T = {math.pi / T:.4g} rad/s, "
                                   f"got {self.prewarp!r}", "controller.prewarp")
+
+
+def _deflate(p: np.ndarray, root: float, tol: float) -> tuple[np.ndarray, int]:
+    """``p`` (highest power first) with its factors (z - root) divided out while |p(root)| <= ``tol``
+    sum |p_k|, and how many there were."""
+    q = 0
+    while p.size > 1 and abs(np.polyval(p, root)) <= tol * np.abs(p).sum():
+        p = np.polydiv(p, [1.0, -root])[0]
+        q += 1
+    return p, q
+
+
+def _bilinear(r: np.ndarray, T: float) -> np.ndarray:
+    """R(z) of degree n with z = (1 + sT/2)/(1 - sT/2), times (1 - sT/2)^n: sum_k r_k (1 + sT/2)^k (1 - sT/2)^(n-k)."""
+    n = r.size - 1
+    out = np.zeros(n + 1)
+    for j, c in enumerate(r):                     # c multiplies z^(n - j)
+        term = np.array([c])
+        for f in [[T / 2, 1.0]] * (n - j) + [[-T / 2, 1.0]] * j:
+            term = np.polymul(term, f)
+        out += term
+    return out
+
+
+def inverse_tustin(sys) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator (highest power first) of the continuous G(s) whose Tustin
+    discretisation at T = ``sys.dt`` is the discrete SISO system ``sys``.
+
+    With P(z) = (z + 1)^a (z - 1)^b R(z) of degree n, z = (1 + sT/2)/(1 - sT/2) gives
+    P = 2^a (sT)^b R_s(s) / (1 - sT/2)^n (:func:`_bilinear`): the zeros at z = -1 (which Tustin's rule
+    gives a strictly proper G) go to s = infinity and the roots at z = 1 (integrators) to s = 0 exactly;
+    a pole excess of G_d becomes zeros at s = 2/T. A root counts as z = 1 when P(1) vanishes to
+    rounding (1e-15 sum |p_k|: snapping a nearby root would change the controller's type) and a zero
+    as z = -1 within 1e-6 (dropping a nearby one moves a zero beyond 4e6/T rad/s). The result is
+    checked: its Tustin discretisation must give ``sys`` back to 1e-8 (a transfer function sampled far
+    faster than its dynamics loses its poles to rounding).
+
+    Raises
+    ------
+    ControllerError
+        ``sys`` is not causal, has a pole at z = -1 (the Nyquist frequency), which Tustin's rule
+        maps from s = infinity (no continuous controller has it), or fails the round trip.
+
+    Examples
+    --------
+    >>> import control
+    >>> G = control.tf([1.0, 0.5], [1.0, 2.0, 0.0])
+    >>> num, den = inverse_tustin(control.sample_system(G, 0.05, method="tustin"))
+    >>> (num / den[0]).round(9).tolist(), (den / den[0]).round(9).tolist()
+    ([1.0, 0.5], [1.0, 2.0, 0.0])
+    """
+    T = float(sys.dt)
+    tf = control.tf(sys)
+    N = np.trim_zeros(np.asarray(tf.num[0][0], float), "f")
+    D = np.trim_zeros(np.asarray(tf.den[0][0], float), "f")
+    if N.size == 0 or D.size == 0:
+        raise ControllerError("the discrete controller is zero or has a zero denominator", "controller")
+    if N.size > D.size:
+        raise ControllerError("the discrete controller is not causal (numerator degree above the "
+                              "denominator's)", "controller")
+    fix = f"give the continuous controller and controller.sample_time = {T:g} s"
+    if _deflate(D, -1.0, 1e-9)[1]:
+        raise ControllerError("the discrete controller has a pole at z = -1 (the Nyquist frequency), which has no "
+                              f"continuous Tustin equivalent: {fix}", "controller")
+    Rn, a_n = _deflate(N, -1.0, 1e-6)
+    Rn, b_n = _deflate(Rn, 1.0, 1e-15)
+    Rd, b_d = _deflate(D, 1.0, 1e-15)
+    num = 2.0 ** a_n * T ** b_n * np.concatenate([_bilinear(Rn, T), np.zeros(b_n)])
+    for _ in range(D.size - N.size):
+        num = np.polymul(num, [-T / 2, 1.0])
+    den = T ** b_d * np.concatenate([_bilinear(Rd, T), np.zeros(b_d)])
+    with warnings.catch_warnings():               # the mismatch below decides; scipy's warning would only repeat it
+        warnings.simplefilter("ignore", BadCoefficients)
+        back = control.sample_system(control.tf(num, den), T, method="tustin")
+    if _mismatch((back.num[0][0], back.den[0][0]), (N, D)) > 1e-8:
+        raise ControllerError(f"the discrete controller has no accurate continuous equivalent: {fix}", "controller")
+    return num, den
+
+
+def _mismatch(a, b) -> float:
+    """Largest coefficient difference of two transfer functions (num, den), each normalised by its den[0],
+    relative to the largest coefficient of ``b``'s numerator and denominator."""
+    (n1, d1), (n2, d2) = [(np.trim_zeros(np.asarray(n, float), "f"), np.trim_zeros(np.asarray(d, float), "f"))
+                          for n, d in (a, b)]
+    if d1.size != d2.size:
+        return math.inf
+    m = max(n1.size, n2.size)
+    n1, n2 = np.pad(n1, (m - n1.size, 0)) / d1[0], np.pad(n2, (m - n2.size, 0)) / d2[0]
+    d1, d2 = d1 / d1[0], d2 / d2[0]
+    return max(np.abs(n1 - n2).max() / np.abs(n2).max(), np.abs(d1 - d2).max() / np.abs(d2).max())
 
 
 def as_controller(obj) -> Controller:

@@ -178,7 +178,42 @@ def _with_input(e: DualSpinError, d: dict) -> DualSpinError:
 
 
 def design_from_dict(d: dict, source: str = "") -> Design:
-    """Validate a configuration table and build the :class:`Design`."""
+    """Validate a configuration table and build the :class:`Design`.
+
+    Parameters
+    ----------
+    d : dict
+        The configuration as a table (what ``tomllib`` gives for a file; ``docs/reference.md``):
+        ``vehicle``, ``controller``, optional ``flex_modes``, ``passive``, ``damper``, ``name``.
+        Quantities are strings with units (``"35 slug*ft**2"``) or bare SI numbers.
+    source : str
+        Where the table came from (its file); its stem is the default name.
+
+    Returns
+    -------
+    Design
+        The name, the vehicle, the controller and the raw table.
+
+    Raises
+    ------
+    ConfigError
+        An unknown or missing key, a wrong unit, or a value out of range; the message names the dotted
+        key (``ModelError`` and ``ControllerError``, its subclasses, for a non-physical vehicle or
+        controller).
+
+    Examples
+    --------
+    >>> from dualspin import design_from_dict
+    >>> d = design_from_dict({"vehicle": {"Izz_payload": "35 slug*ft**2"},
+    ...                       "controller": {"gain": "85 ft*lbf/deg",
+    ...                                      "stages": [{"type": "lowpass1", "omega": "80 rad/s"}]}})
+    >>> round(d.vehicle.Izz_payload, 3), round(d.controller.gain, 1)
+    (47.454, 6603.0)
+    >>> design_from_dict({"vehicle": {"Izz_payload": "-3 kg*m**2"}, "controller": {"gain": 1}})
+    Traceback (most recent call last):
+    ...
+    dualspin.errors.ModelError: vehicle.Izz_payload: payload spin-axis inertia must be positive and finite, got -3.0 (given '-3 kg*m**2')
+    """
     d = _table(d, "")
     _check_keys(d, TOP_KEYS, "")
     if "controller" not in d:
@@ -210,7 +245,36 @@ def read_toml(path) -> dict:
 
 
 def load(path) -> Design:
-    """Load a configuration file, or a packaged example by name (``paper_despin``)."""
+    """Load a TOML configuration file, or a packaged example by name (``paper_despin``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A configuration file (``docs/reference.md``); a name of :data:`EXAMPLES` that is not an
+        existing file loads that example.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    ConfigFileError
+        The file is missing, a directory or unreadable.
+    ConfigError
+        Invalid TOML or an invalid configuration (naming the dotted key).
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load("paper_pointing")
+    >>> d.name
+    'Slafer & Marbach (1975) example 2: precision pointing experiment with notch (Fig. 8)'
+    >>> dualspin.load("missing.toml")
+    Traceback (most recent call last):
+    ...
+    dualspin.errors.ConfigFileError: CONFIG: configuration file not found: missing.toml
+    """
     p = Path(path)
     if not p.exists() and str(path) in EXAMPLES:
         return load_example(str(path))
@@ -225,7 +289,34 @@ def example_path(name: str):
 
 
 def load_example(name: str) -> Design:
-    """Load one of the paper's examples shipped as package data."""
+    """Load one of the paper's examples shipped as package data.
+
+    Parameters
+    ----------
+    name : str
+        ``"paper_despin"`` (example 1, Fig. 5: the despin loop and nutation), ``"paper_pointing"``
+        (example 2, Fig. 8: a flexible mode, with the notch) or ``"paper_pointing_no_notch"``.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    ConfigError
+        An unknown name.
+
+    Examples
+    --------
+    >>> import dualspin
+    >>> d = dualspin.load_example("paper_despin")
+    >>> round(d.vehicle.spin_rate * 60 / (2 * 3.141592653589793), 6)   # rpm
+    70.0
+    >>> dualspin.load_example("nope")
+    Traceback (most recent call last):
+    ...
+    dualspin.errors.ConfigError: unknown example 'nope'; expected one of paper_despin, paper_pointing, paper_pointing_no_notch
+    """
     f = example_path(name)
     return design_from_dict(tomllib.loads(f.read_text(encoding="utf-8")), f"{name}.toml")
 
@@ -271,6 +362,63 @@ def set_path(d: dict, path: str, value) -> dict:
         raise ConfigError("no such key in the configuration", path)
     cur[last] = value
     return out
+
+
+def updated_toml(text: str, old: dict, new: dict) -> str:
+    """``text``, the TOML of ``old``, with every value that differs in ``new`` replaced, added or
+    removed; its comments, order and layout kept (tomlkit). ``tune`` and ``notch`` write with it."""
+    import tomlkit
+
+    doc = tomlkit.parse(text)
+    _merge(doc, old, new)
+    return tomlkit.dumps(doc)
+
+
+def _merge(node, old, new) -> None:
+    import tomlkit
+
+    def item(v):
+        if isinstance(v, dict):
+            t = tomlkit.inline_table()
+            t.update(v)
+            return t
+        return v
+
+    if isinstance(new, dict):
+        for k, v in new.items():
+            if k not in old:
+                node[k] = item(v)
+            elif v != old[k]:
+                if isinstance(v, (dict, list)) and type(old[k]) is type(v):
+                    _merge(node[k], old[k], v)
+                else:
+                    node[k] = item(v)
+        for k in [k for k in old if k not in new]:
+            del node[k]
+        return
+    for i, v in enumerate(new):
+        if i >= len(old):
+            node.append(item(v))
+        elif v != old[i]:
+            if isinstance(v, (dict, list)) and type(old[i]) is type(v):
+                _merge(node[i], old[i], v)
+            else:
+                node[i] = item(v)
+    while len(node) > len(new):
+        node.pop()
+
+
+def source_text(design) -> str | None:
+    """The TOML text a design was loaded from (a file, or a packaged example), None if it has none."""
+    p = Path(design.source) if design.source else None
+    try:
+        if p is not None and p.is_file():
+            return p.read_text(encoding="utf-8")
+        if p is not None and p.stem in EXAMPLES and p.suffix == ".toml" and len(p.parts) == 1:
+            return example_path(p.stem).read_text(encoding="utf-8")
+    except OSError:
+        return None
+    return None
 
 
 def _toml_value(v) -> str:

@@ -56,7 +56,7 @@ from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
 from .results import evaluate_batch, mode_names
-from .units import check_range, cli_quantity, shorten, ureg
+from .units import check_range, cli_quantity, parse_quantity, shorten, ureg
 
 OBJECTIVES = ("nutation", "flex", "all")
 BAND_POINTS = 25
@@ -420,12 +420,12 @@ class TuneResult:
         return out
 
 
-CROSSOVER_NUTATION = 0.8   # default: the rigid-loop crossover at most this fraction of the nutation frequency
+CROSSOVER_NUTATION = 0.5   # default: the rigid-loop crossover at most this fraction of the nutation frequency
 CROSSOVER_MODE = 0.5       # ... and of the lowest flexible mode's
 
 
 def default_crossover_constraints(design: Design) -> list[Constraint]:
-    """``crossover <= 0.8 |s_o|`` (nutation, Eq. 12) and ``<= 0.5 omega_f`` (the lowest flexible mode):
+    """``crossover <= 0.5 |s_o|`` (nutation, Eq. 12) and ``<= 0.5 omega_f`` (the lowest flexible mode):
     the first-order interaction theory and the rigid-body margins assume the loop's bandwidth below
     the modes; near them a tuner can trade margin it cannot see. Overridden by any ``crossover``
     constraint."""
@@ -450,13 +450,16 @@ def at_bound(f: Free, x: float) -> str:
 
 def tune(design: Design, free: list[Free], objective: str = "nutation", constraints=(), seed: int = 0,
          maxiter: int = 60, popsize: int = 12, progress=None, expand=None, band=None, extra=None,
-         x0=None, write=None, default_crossover: bool = True, over=()) -> TuneResult:
+         x0=None, write=None, read=None, default_crossover: bool = True, over=()) -> TuneResult:
     """Global (differential evolution) then local (Nelder-Mead) search; see the module docstring.
 
     ``expand``, ``band``, ``extra`` and ``over`` (:class:`Free` boxes of uncertain keys: objective and
     constraints hold at the worst of :func:`scenarios`) as in :func:`evaluate`; ``x0`` the starting values of the free
-    variables (default: the design's values of the free keys); ``write(raw, x)`` the configuration
-    table of the result (default: each free key set to its value, in the unit of the file). Without a
+    variables (default: the design's values of the free keys); ``write(raw, x, digits)`` the
+    configuration table of the result (default: each free key set to its value, in the unit of the
+    file, to ``digits`` significant digits) and ``read(raw)`` the free variables back from it: the
+    result is the design written, with the fewest digits (from :data:`DIGITS`) that keep the optimum's
+    constraints and objective (to :data:`OBJECTIVE_RTOL`), and ``after`` is evaluated on it. Without a
     ``crossover`` constraint, ``default_crossover`` adds :func:`default_crossover_constraints`."""
     if objective not in OBJECTIVES + ("band",):
         raise ConfigError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}", "--objective")
@@ -499,18 +502,33 @@ def tune(design: Design, free: list[Free], objective: str = "nutation", constrai
     if loc.fun <= res.fun:
         u = np.clip(loc.x, ulo, uhi)
     x = to_x(u)
-    after = evaluate(design, free, x[None, :], objective, constraints, **kw)
-    raw = write(design.raw, x) if write is not None else write_free(design.raw, free, x)
+    best = evaluate(design, free, x[None, :], objective, constraints, **kw)
+    write = write or (lambda raw, x, digits: write_free(raw, free, x, digits))
+    read = read or (lambda raw: read_free(raw, free))
+    for digits in range(DIGITS, MAX_DIGITS + 1):      # the fewest digits that keep the design found
+        raw = write(design.raw, x, digits)
+        xw = np.asarray(read(raw), float)
+        after = evaluate(design, free, xw[None, :], objective, constraints, **kw)
+        if (after.violation[0] <= best.violation[0] and
+                abs(after.objective[0] - best.objective[0]) <= OBJECTIVE_RTOL * abs(best.objective[0])):
+            break
+    x = xw
     return TuneResult(free, x0, x, before, after, objective, constraints, raw, bool(after.violation[0] == 0),
                       count[0], [at_bound(f, float(v)) for f, v in zip(free, x)])
 
 
-def write_free(raw: dict, free: list[Free], x) -> dict:
+def write_free(raw: dict, free: list[Free], x, digits: int = None) -> dict:
     """``raw`` with each free key set to its value, in the unit the file used for it."""
     out = raw
     for f, val in zip(free, x):
-        out = set_path(out, f.key, _format_like(get_path(raw, f.key) if _has(raw, f.key) else None, val, f.kind))
+        out = set_path(out, f.key, _format_like(get_path(raw, f.key) if _has(raw, f.key) else None, val, f.kind,
+                                                digits or DIGITS))
     return out
+
+
+def read_free(raw: dict, free: list[Free]) -> list[float]:
+    """The SI values of the free keys as written in ``raw``."""
+    return [parse_quantity(get_path(raw, f.key), f.key, f.kind) for f in free]
 
 
 def _has(raw, key) -> bool:
@@ -521,19 +539,24 @@ def _has(raw, key) -> bool:
         return False
 
 
-def _format_like(original, x: float, kind: str):
-    """The SI value ``x`` written in the unit of ``original`` (a quantity string), else as SI."""
-    if isinstance(original, str):
+DIGITS = 6            # significant digits of a written result, at least ...
+MAX_DIGITS = 12       # ... and at most: more where rounding would lose the design's constraints
+OBJECTIVE_RTOL = 1e-6  # ... or change its objective by more than this, relative
+
+
+def _format_like(original, x: float, kind: str, digits: int = DIGITS):
+    """The SI value ``x`` written in the unit of ``original`` (a quantity string, its unit as the user
+    wrote it), to :data:`DIGITS` significant digits; a number (SI) when ``original`` was one."""
+    from .display import unit_as_written
+
+    unit = unit_as_written(original)
+    if unit:
+        base = "Hz" if kind == "frequency" else ureg.Quantity(1.0, unit).to_base_units().units
         try:
-            q = ureg.Quantity(original)
-            if kind == "frequency":
-                val = ureg.Quantity(x, "Hz").to(q.units).magnitude
-            else:
-                val = ureg.Quantity(x, ureg.Quantity(1.0, q.units).to_base_units().units).to(q.units).magnitude
-            return f"{val:.8g} {q.units:~}"
+            return f"{ureg.Quantity(x, base).to(unit).magnitude:.{digits}g} {unit}"
         except Exception:  # noqa: BLE001 - fall back to SI
             pass
-    return float(x)
+    return float(f"{x:.{digits}g}")
 
 
 FAMILIES = ("phase", "gain", "leadlag")
@@ -719,16 +742,24 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
     if family == "gain" and "band_gain" not in names:
         cons.append(Constraint("band_gain", "<=", -attenuation_db))
 
-    def write(raw, x):
+    def write(raw, x, digits):
         p = {k: float(np.asarray(val)[0]) for k, val in _stage_params(family, x[None, :n_stage]).items()}
-        text = {k: (f"{val / (2 * math.pi):.6g} Hz" if k.startswith("omega") else float(f"{val:.6g}"))
+        text = {k: (f"{val / (2 * math.pi):.{digits}g} Hz" if k.startswith("omega") else float(f"{val:.{digits}g}"))
                 for k, val in p.items()}
-        raw = write_free(raw, loop_free, x[n_stage:])
+        raw = write_free(raw, loop_free, x[n_stage:], digits)
         return set_path(raw, "controller.stages", list(raw["controller"].get("stages", []))[:len(stages)]
                         + [{"type": stype, **text}])
 
+    def read(raw):
+        st = raw["controller"]["stages"][len(stages)]
+        p = {k: parse_quantity(v, f"{key}.{k}", "angular_rate" if k.startswith("omega") else "dimensionless")
+             for k, v in st.items() if k != "type"}
+        xs = ([p["omega_num"], p["zeta_num"], p["omega_den"], p["zeta_den"]] if family == "leadlag" else
+              [p["omega"], p["zeta_den"], p["zeta_num"] / p["zeta_den"]])
+        return xs + read_free(raw, loop_free)
+
     r = tune(d2, free, "band", cons, seed=seed, maxiter=maxiter, progress=progress, expand=expand,
-             band=(mode, lo, hi), extra=extra, x0=x0, write=write, default_crossover=False, over=over)
+             band=(mode, lo, hi), extra=extra, x0=x0, write=write, read=read, default_crossover=False, over=over)
     tuned = design_from_dict(r.raw, design.source)
     st = r.raw["controller"]["stages"][-1]
     p = tuned.controller.stages[-1].params
@@ -757,14 +788,16 @@ def result_dict(r: TuneResult, before: Design, after: Design, notch: NotchResult
     out = {"objective": r.objective, "feasible": r.feasible, "evaluations": r.evaluations,
            "warnings": design_warnings(before) + (notch.hints if notch is not None else []),
            "before": side(r.before, before), "after": side(r.after, after),
-           "free": [{"key": f.key, "value": float(x), "start": float(x0), "lo": f.lo, "hi": f.hi,
-                     "at_bound": ab or None} for f, x, x0, ab in zip(r.free, r.x, r.x0, r.at_bound)],
+           "free": {f.key: {"value": float(x), "start": float(x0), "lo": f.lo, "hi": f.hi, "at_bound": ab or None}
+                    for f, x, x0, ab in zip(r.free, r.x, r.x0, r.at_bound)},
+           "crossovers_rad_s": list(loop_margins_of(after).crossovers_rad_s),
            "constraints": [_constraint_dict(c, r.after.metrics) for c in r.constraints],
            "failed": r.failed_constraints()}
     if notch is not None:
-        out["notch"] = {"family": notch.family, "stage": notch.stage, "band_hz": list(notch.band),
-                        "zeros_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.zeros],
-                        "poles_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.poles]}
+        zp = {"zeros_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.zeros],
+              "poles_hz": [{"frequency_hz": f, "damping_ratio": z} for f, z in notch.poles]}
+        out["notch"] = {"family": notch.family, "stage": notch.stage, "band_hz": list(notch.band), **zp}
+        out["stage"] = {**notch.stage, **zp}
     return out
 
 

@@ -42,6 +42,7 @@ class Dispersion:
     dist: str
     a: float
     b: float
+    unit: str | None = None      # the unit the command line gave (display only)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.dist == "normal":
@@ -71,7 +72,8 @@ def parse_disperse(design: Design, text: str) -> Dispersion:
         raise ConfigError(f"--disperse {shorten(text)}: the standard deviation must be positive", key)
     if dist == "uniform" and not x < y:
         raise ConfigError(f"--disperse {shorten(text)}: uniform(LO, HI) needs LO < HI", key)
-    return Dispersion(key, dist, x, y)
+    from .display import unit_as_written
+    return Dispersion(key, dist, x, y, unit_as_written(a))
 
 
 def _chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, exact: bool):

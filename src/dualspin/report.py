@@ -17,8 +17,6 @@ from . import __version__, plots
 from .analysis import MODELS
 from .textout import loop_rows, verdict_summary
 from .params import design_parameters, parameter_kind
-from .units import si_unit
-from .vehicle import SLUG_FT2
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;max-width:1180px;margin:24px auto;
@@ -85,38 +83,41 @@ def _results_rows(ad: dict) -> list:
     return rows
 
 
-def _vehicle_rows(design) -> list:
+def _vehicle_rows(design, D) -> list:
+    """Mass properties, spin and modes in their display units (``D``), beside the derived quantities."""
     v = design.vehicle
-    rows = [["Izz_payload", _num(v.Izz_payload / SLUG_FT2, unit="slug ft^2"), _num(v.Izz_payload, unit="kg m^2")]]
+    t = lambda k, x: html.escape(D.text(k, x))  # noqa: E731
+    rows = [[D.label("vehicle.Izz_payload", unit=False), t("vehicle.Izz_payload", v.Izz_payload), ""]]
     if v.has_nutation:
-        for k in ("Ixx", "Iyy", "Izz_rotor", "Ixz_payload"):
-            x = getattr(v, k)
-            rows.append([k, _num(x / SLUG_FT2, unit="slug ft^2"), _num(x, unit="kg m^2")])
-        rows.append(["spin_rate", _num(v.spin_rate * 60 / (2 * math.pi), unit="rpm"), _num(v.spin_rate, unit="rad/s")])
-        rows.append(["omega_n (Eq. 5)", "", _num(v.omega_n, unit="rad/s")])
-        rows.append(["r (coupling)", "", _num(v.r, "{:.5g}")])
+        for k in ("Ixx", "Iyy", "Izz_rotor", "Ixz_payload", "spin_rate"):
+            rows.append([D.label("vehicle." + k, unit=False), t("vehicle." + k, getattr(v, k)), ""])
+        rows.append(["nutation frequency ω_n (Eq. 5)", "", _num(v.omega_n, unit="rad/s")])
+        rows.append(["nutation coupling r", "", _num(v.r, "{:.5g}")])
         rows.append(["Gyrostat (Izz_rotor < I_T)", "", _num(v.is_gyrostat)])
     for i, (m, rho) in enumerate(zip(v.flex_modes, v.rhos)):
-        rows.append([f"mode {i}", _num(m.frequency, unit="Hz"),
-                     f"delta^2 {_num(m.effective_inertia, unit='kg m^2')}, rho {_num(rho, '{:.4g}')}, zeta {_num(m.zeta, '{:.4g}')}"])
+        p = f"flex_modes.{i}."
+        rows.append([f"mode {i}", t(p + "frequency", m.frequency),
+                     f"δ² {t(p + 'effective_inertia', m.effective_inertia)}, ρ {_num(rho, '{:.4g}')}, "
+                     f"ζ_s {_num(m.zeta, '{:.4g}')}"])
     if v.passive:
-        rows.append(["passive time constant", "", _num(v.passive.time_constant, unit="s")])
+        rows.append([D.label("passive.time_constant", unit=False), t("passive.time_constant", v.passive.time_constant), ""])
     if v.damper:
         dm = v.damper
-        rows.append(["damper", _num(dm.mass, unit="kg"),
-                     f"at {dm.position} m along {tuple(round(x, 4) for x in dm.axis)}, k {dm.stiffness:g} N/m, c {dm.damping:g} N s/m"])
+        rows.append(["damper", t("damper.mass", dm.mass),
+                     f"at {t('damper.position', dm.position)} along {tuple(round(x, 4) for x in dm.axis)}, "
+                     f"k {t('damper.stiffness', dm.stiffness)}, c {t('damper.damping', dm.damping)}"])
     return [[html.escape(r[0])] + r[1:] for r in rows]
 
 
-def _inputs(design) -> str:
+def _inputs(design, D) -> str:
     rows = []
     for k, val in design_parameters(design).items():
         try:
-            unit = si_unit(parameter_kind(design, k))
-        except Exception:  # noqa: BLE001 - display only
-            unit = ""
-        rows.append([html.escape(k), html.escape(_as_given(design.raw, k)), _num(val, "{:.8g}", unit)])
-    return _table(["key", "as given", "SI value"], rows)
+            name, shown = D.label(k, unit=False), D.text(k, val, "{:.8g}")
+        except KeyError:  # a key the registry does not name (display only)
+            name, shown = k, f"{val:.8g}"
+        rows.append([html.escape(k), html.escape(name), html.escape(_as_given(design.raw, k)), html.escape(shown)])
+    return _table(["key", "quantity", "as given", "as displayed"], rows, left_cols=2)
 
 
 def _as_given(raw: dict, key: str) -> str:
@@ -127,8 +128,48 @@ def _as_given(raw: dict, key: str) -> str:
         return ""
 
 
-def render_html(review, progress=None) -> str:
-    """The report page for a :class:`dualspin.review.Review`."""
+def _key_name(key: str) -> str:
+    """The registry's name of a key for a caption (the key itself if it has none)."""
+    from .display import entry
+    try:
+        return entry(key).label
+    except KeyError:
+        return key
+
+
+def _unstable_note(sw, mode: str) -> str:
+    """``"; unstable stretches shaded"`` when a report sweep has unstable points of ``mode``, else ``""``."""
+    import numpy as np
+    s = sw.columns.get(f"{mode}.stable")
+    return "; unstable stretches shaded red" if s is not None and not np.all(np.asarray(s, bool)) else ""
+
+
+def _sim_caption(sim) -> str:
+    """The time response's caption: only what the run measured (no empty items)."""
+    sd = sim.to_dict()
+    items = []
+    if sd["tau_fit_s"] is not None and math.isfinite(sd["tau_fit_s"]):
+        items.append(f"fitted nutation τ {sd['tau_fit_s']:.5g} s")
+    fits = [(i, z) for i, z in enumerate(sd["flex_damping_fit"]) if z is not None and math.isfinite(z)]
+    if fits:
+        items.append(", ".join(f"mode {i} fitted damping ratio {100 * z:.4f} %" for i, z in fits))
+    if sim.momentum.size:
+        items.append(f"momentum drift {sd['momentum_drift']:.1e}")
+    what = "an initial nutation and modal displacement" if sim.has_nutation else "an initial modal displacement"
+    if not sim.modal.shape[1]:
+        what = "an initial nutation"
+    envelope = "raw signals thin beneath their envelopes" + (", the nutation cone half-angle from the simulated "
+                                                              "momentum" if sim.has_nutation else "")
+    return (f"Time response from {what} ({plots.model_text(sim)}); {envelope}"
+            + (f"; {'; '.join(items)}" if items else "") + ".")
+
+
+def render_html(review, progress=None, display=None) -> str:
+    """The report page for a :class:`dualspin.review.Review`; inputs in the units of ``display`` (a
+    :class:`dualspin.display.Display`, default: the configuration's own units)."""
+    from .display import Display
+
+    D = display or Display(review.design.raw)
     step = (lambda: progress.update(1)) if progress else (lambda: None)  # noqa: E731
     d, a = review.design, review.analysis
     ad = a.to_dict()
@@ -149,7 +190,7 @@ def render_html(review, progress=None) -> str:
     parts.append(f"<div class='card {'ok' if loop_ok else 'bad'}'><h3>Whole closed loop: "
                  f"{'every root stable' if loop_ok else 'UNSTABLE: at least one closed-loop root in the right half plane'}"
                  f"</h3><ul>{margins}</ul></div></div>")
-    parts.append("<h2>Vehicle and loop</h2>" + _table(["quantity", "as designed", "SI / derived"], _vehicle_rows(d)))
+    parts.append("<h2>Vehicle and loop</h2>" + _table(["quantity", "as designed", "derived"], _vehicle_rows(d, D)))
     parts.append(_table(["loop (rigid body H = G/(Izz s^2))", "value"],
                         [[html.escape(k), html.escape(v)] for k, v in loop_rows(lp)]
                         + [["largest real part of the closed-loop roots", _num(lp["max_real_part"], "{:.4g}", "1/s")]]))
@@ -174,12 +215,14 @@ def render_html(review, progress=None) -> str:
                      f"{smp['nyquist_rad_s']:.4g} rad/s; closed loop stable (z-domain): "
                      f"{_num(smp['closed_loop_stable'])}. "
                      + " ".join(html.escape(w) for w in smp["warnings"]) + "</p>")
-    parts.append("<p class='meta'>" + "<br>".join(html.escape(f"{k}: {v}") for k, v in MODELS.items()) + "</p>")
+    models = {k: v for k, v in MODELS.items() if k != "sampled" or d.controller.sampling is not None}
+    parts.append("<p class='meta'>" + "<br>".join(html.escape(f"{k}: {v}") for k, v in models.items()) + "</p>")
     step()
     parts.append("<h2>Figures</h2>")
     parts.append(_figure(plots.fig3_m_function(review.fig3["curves"], review.fig3["points"],
-                                               title="Fig. 3 for this design: |M(A, phi)| with the operating points"),
-                         "The design's operating point on the M(A-bar, phi) map of Fig. 3 (lower |M| = stronger damping).",
+                                               title="Fig. 3 for this design: signed M(Ā, φ) with the operating points"),
+                         "The design's operating points on the signed M(Ā, φ) map of Fig. 3: M < 0 damps "
+                         "(180° < φ < 360°), and the closer M is to 0 from below, the shorter τ.",
                          "Fig. 3 map with operating points"))
     step()
     parts.append(_figure(plots.bode_figure(review.response), "Bode plot of H(jw) with the modes marked and the "
@@ -187,33 +230,38 @@ def render_html(review, progress=None) -> str:
     parts.append(_figure(plots.nichols_figure(review.response), "Nichols chart of H(jw): each mode's point must lie "
                          "in the shaded band for the coupling to damp.", "Nichols chart"))
     step()
-    parts.append(_figure(plots.locus_figure(review.locus), f"Exact net closed-loop roots of each mode (as the verdicts read them) as "
-                         f"{review.locus.key} goes from 0.1 to 10 times nominal (star: nominal).", "Root locus"))
+    parts.append(_figure(plots.locus_figure(review.locus, display=D), "Exact net closed-loop roots of each mode (as "
+                         f"the verdicts read them) as the {_key_name(review.locus.key)} goes from 0.1 to 10 times "
+                         "nominal (star: nominal).", "Root locus"))
+    design_point = design_parameters(d)
+    continuous = ("; the continuous-time loop (the sweeps do not model the sampling)"
+                  if d.controller.sampling is not None else "")
     for key, sw in review.sweeps.items():
         if key == "spin":
             net = d.vehicle.passive is not None or d.vehicle.damper is not None
-            fig = plots.sweep_figure(sw, "nutation.tau_net_exact_s" if net else "nutation.tau_exact_s",
-                                     title="Nutation time constant vs spin rate (Fig. 6)",
-                                     extra=["nutation.tau_exact_s"] if net else ())
-            cap = ("Exact nutation time constant against rotor spin rate around the design (Fig. 6)"
-                   + (": net of passive damping (solid) and the despin loop alone (dashed)." if net else "."))
+            fig = plots.sweep_figure(sw, "nutation.damping_ratio_net_exact",
+                                     title="Nutation damping vs spin rate (Fig. 6)",
+                                     extra=["nutation.damping_ratio_exact"] if net else (), display=D,
+                                     design_point=design_point)
+            cap = ("Exact nutation damping ratio against rotor spin rate around the design (Fig. 6 as damping, "
+                   "finite where τ changes sign)"
+                   + (": net of passive damping (solid) and the despin loop alone (dashed)" if net else "")
+                   + "; the design marked" + _unstable_note(sw, "nutation") + continuous + ".")
         else:
             i = key[4:]
-            fig = plots.sweep_figure(sw, f"flex_modes.{i}.damping_ratio_exact",
-                                     title=f"Mode {i}: closed-loop damping vs mode frequency (Fig. 9)")
-            cap = f"Closed-loop damping of mode {i} against its frequency, stability boundaries dashed (Fig. 9)."
+            fig = plots.sweep_figure(sw, f"flex_modes.{i}.damping_ratio_net_exact",
+                                     title=f"Mode {i}: closed-loop damping vs mode frequency (Fig. 9)", display=D,
+                                     design_point=design_point)
+            cap = (f"Closed-loop damping of mode {i} against its frequency (Fig. 9); the design marked"
+                   + _unstable_note(sw, f"flex_modes.{i}") + continuous + ".")
         parts.append(_figure(fig, cap, f"sweep {key}"))
     step()
     sim = review.simulation
     if sim is not None:
-        sd = sim.to_dict()
-        parts.append(_figure(plots.transient_figure(sim, title=f"Time response ({sd['model']} model)"),
-                             f"Time response from an initial disturbance ({sd['model']} model); fitted nutation tau "
-                             f"{_num(sd['tau_fit_s'], unit='s')}, mode damping "
-                             f"{', '.join(_num(100 * z, '{:.4f}', '%') for z in sd['flex_damping_fit'] if z is not None)}, "
-                             f"momentum drift {sd['momentum_drift']:.1e}.".replace("&ndash;", "-"), "Time response"))
+        parts.append(_figure(plots.transient_figure(sim, title="Time response", vehicle=d.vehicle),
+                             _sim_caption(sim), "Time response"))
     step()
-    parts.append("<h2>Inputs as loaded</h2>" + _inputs(d))
+    parts.append("<h2>Inputs as loaded</h2>" + _inputs(d, D))
     parts.append("<p class='meta'>Quantities as given in the configuration, and the SI values the analysis used "
                  "(frequency keys in Hz).</p></body></html>")
     return "".join(parts)

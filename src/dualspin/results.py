@@ -133,7 +133,13 @@ def stability_columns(columns) -> list[str]:
 
 
 def mode_names(columns) -> list[str]:
-    """The mode prefixes of a table, in order (``nutation``, ``flex_modes.0``, ...)."""
+    """The mode prefixes of a table, in order (``nutation``, ``flex_modes.0``, ...).
+
+    Examples
+    --------
+    >>> mode_names({"nutation.tau_exact_s": [131.0], "nutation.stable": [True], "flex_modes.0.stable": [False]})
+    ['nutation', 'flex_modes.0']
+    """
     out = []
     for k in columns:
         p = k.rsplit(".", 1)[0]
@@ -153,7 +159,14 @@ def _py(x):
 
 def row(columns: dict, name: str, i: int = 0) -> dict:
     """Row ``i`` of mode ``name``: its columns as Python scalars, keyed as in ``analyze --json``
-    (with the root as ``{re, im}`` and ``root_identification`` named)."""
+    (with the root as ``{re, im}`` and ``root_identification`` named).
+
+    Examples
+    --------
+    >>> row({"nutation.tau_exact_s": np.array([131.0, 90.0]), "nutation.stable": np.array([True, False])},
+    ...     "nutation", 1)
+    {'tau_exact_s': 90.0, 'stable': False}
+    """
     pre = name + "."
     d = {k[len(pre):]: _py(np.asarray(v)[i]) for k, v in columns.items() if k.startswith(pre)}
     if "root_re" in d:
@@ -235,7 +248,17 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
     damping). ``eigenvalues``: the (loop-only, net) closed-loop eigenvalues of the batch
     (:func:`~dualspin.core.solve.closed_loop_eigenvalues`, an eigenvalue problem per point: for single
     designs); with them each root's separation from the other closed-loop roots is reported. ``net_only`` solves the net roots alone
-    (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work)."""
+    (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work).
+
+    Examples
+    --------
+    >>> from dualspin import load_example
+    >>> from dualspin.params import one_point
+    >>> d = load_example("paper_despin")
+    >>> cols, _ = evaluate_batch(one_point(d.vehicle, d.controller))
+    >>> round(float(cols["nutation.tau_exact_s"][0]), 1), bool(cols["nutation.stable"][0])
+    (131.0, True)
+    """
     b, group = repeated_modes(b)
     modes = closed_forms(b)
     groups = {f"flex_modes.{i}.repeated_group": g for i, g in enumerate(group)}

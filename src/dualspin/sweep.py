@@ -38,8 +38,9 @@ class Axis:
     demand (:meth:`at`), so an axis of 10^9 points takes no memory until a chunk asks for its values."""
 
     def __init__(self, key: str, kind: str, values=None, *, lo: float | None = None, hi: float | None = None,
-                 n: int | None = None, log: bool = False):
+                 n: int | None = None, log: bool = False, unit: str | None = None):
         self.key, self.kind = key, kind
+        self.unit = unit               # the unit the command line gave START in (display only), None: a bare number
         self._values = None if values is None else np.asarray(values, float)
         self.lo, self.hi, self.log = lo, hi, log
         self._n = self._values.size if self._values is not None else int(n)
@@ -96,7 +97,8 @@ def parse_vary(design: Design, text: str) -> Axis:
                           f"got {n}", key)
     if spacing == "log" and (lo <= 0 or hi <= 0):
         raise ConfigError(f"--vary {shorten(text)}: log spacing needs positive START and STOP", key)
-    return Axis(key, kind, lo=lo, hi=hi, n=n, log=spacing == "log")
+    from .display import unit_as_written
+    return Axis(key, kind, lo=lo, hi=hi, n=n, log=spacing == "log", unit=unit_as_written(a.strip()))
 
 
 def evaluate(design: Design, values: dict, exact: bool = False, n: int | None = None,

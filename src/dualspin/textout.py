@@ -6,7 +6,6 @@ import math
 
 from .analysis import Analysis
 from .errors import DualSpinError
-from .vehicle import SLUG_FT2
 
 
 def _f(x, fmt="{:.4g}", unit=""):
@@ -57,17 +56,22 @@ def verdict_summary(label: str, d: dict) -> tuple[str, list[str]]:
     return head, bullets
 
 
-def analysis_text(a: Analysis) -> str:
-    """A readable table of the nutation, flex-mode and loop results."""
+def vehicle_line(v, display=None) -> str:
+    """The vehicle's mass properties and spin, each in its display unit (:mod:`dualspin.display`)."""
+    from .display import Display
+
+    D = display or Display()
+    if not v.has_nutation:
+        return f"single-axis body: Izz_payload {D.text('vehicle.Izz_payload', v.Izz_payload)}"
+    keys = ("Ixx", "Iyy", "Izz_payload", "Izz_rotor", "Ixz_payload", "spin_rate")
+    return "vehicle: " + ", ".join(f"{k} {D.text('vehicle.' + k, getattr(v, k))}" for k in keys)
+
+
+def analysis_text(a: Analysis, display=None) -> str:
+    """A readable table of the nutation, flex-mode and loop results; inputs echoed in the units of
+    ``display`` (a :class:`dualspin.display.Display`; default SI)."""
     d = a.to_dict()
-    v = a.vehicle
-    out = [a.name or "dualspin analysis", ""]
-    if v.has_nutation:
-        out.append(f"vehicle: Ixx {v.Ixx / SLUG_FT2:.4g}, Iyy {v.Iyy / SLUG_FT2:.4g}, "
-                   f"Izz_payload {v.Izz_payload / SLUG_FT2:.4g}, Izz_rotor {v.Izz_rotor / SLUG_FT2:.4g}, "
-                   f"Ixz_payload {v.Ixz_payload / SLUG_FT2:.4g} slug ft^2; spin {v.spin_rate * 60 / (2 * math.pi):.4g} rpm")
-    else:
-        out.append(f"single-axis body: Izz_payload {v.Izz_payload / SLUG_FT2:.4g} slug ft^2")
+    out = [a.name or "dualspin analysis", "", vehicle_line(a.vehicle, display)]
     rows = []
     n = d["nutation"]
     if n:
