@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import shutil
 import warnings
 
 import control
@@ -21,10 +19,9 @@ from dualspin.config import EXAMPLES
 from dualspin.sampled import discrete_controller
 from dualspin.textout import verdict_summary
 
+from .browser import chromium
 from .conftest import example1_controller, example1_vehicle
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
 
 
 @pytest.fixture(scope="module")
@@ -91,30 +88,12 @@ def test_html_is_escaped_and_uses_the_verdict_wording(examples):
     assert one.count("<tr>") == 2 and _html.escape(head) in one
 
 
-def _chromium(tmp_path):
-    if not (CHROMIUM and CHROMEDRIVER):
-        if os.environ.get("CI"):
-            pytest.fail("chromium and chromedriver must be installed in CI (.ci/run installs them)")
-        pytest.skip("needs Debian chromium and chromium-driver (.ci/run installs them)")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-              "--disable-component-update", "--no-first-run", "--disable-sync", "--window-size=1280,1000",
-              f"--user-data-dir={tmp_path / 'profile'}"):
-        opts.add_argument(a)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
-
-
 def test_html_renders_in_headless_chromium(examples, four_modes, tmp_path):
     a = dataclasses.replace(four_modes, name="<b>bold?</b>")
     page = tmp_path / "a.html"
     page.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'></head><body>" + a._repr_html_()
                     + examples["paper_pointing"].flex_modes[0]._repr_html_() + "</body></html>", encoding="utf-8")
-    driver = _chromium(tmp_path)
+    driver = chromium(tmp_path)
     try:
         driver.get(page.as_uri())
         tables = driver.find_elements("css selector", "table.dualspin-modes")
