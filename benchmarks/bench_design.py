@@ -1,6 +1,6 @@
 """Design tools: wall time of ``notch`` and ``tune`` (in process, after one warm-up call).
 
-Prints its figures; run ``python benchmarks/bench_design.py``. The cases are those of the issue
+Prints its figures and returns them (``main``, benchmarks/README.md); run ``python benchmarks/bench_design.py``. The cases are those of the issue
 on design tools: ``notch`` on the paper's pointing example without its notch (band 10-14 Hz with
 the default phase notch, 10-30 Hz with the paper's lead family and 12 dB, and 10-30 Hz with the phase
 notch and the loop's low-pass tuned with it, ``--free``), and ``tune`` of two free
@@ -14,15 +14,20 @@ import time
 from dualspin import load_example
 from dualspin import design as dz
 
+FIGURES: dict = {}
+
 
 def timed(label, fn):
     t = time.perf_counter()
     out = fn()
-    print(f"  {label}: {time.perf_counter() - t:.2f} s", flush=True)
+    FIGURES[label] = {"value": time.perf_counter() - t, "unit": "s"}
+    print(f"  {label}: {FIGURES[label]['value']:.2f} s", flush=True)
+    tune = getattr(out, "tune", out)                 # a notch result holds its tune
+    FIGURES[f"{label}: candidates"] = {"value": tune.evaluations, "unit": "candidates", "better": "none"}
     return out
 
 
-def main() -> None:
+def main() -> dict:
     pointing = load_example("paper_pointing_no_notch")
     despin = load_example("paper_despin")
     dz.design_notch(pointing, 0, (10.0, 14.0), maxiter=2)            # warm-up (imports, caches)
@@ -43,6 +48,7 @@ def main() -> None:
             dz.parse_free(despin, "vehicle.Ixz_payload=20slug*ft**2:40slug*ft**2", "--over")]
     r = timed("tune robust over a 2-key box (8 scenarios)", lambda: dz.tune(despin, free, "nutation", cons, over=over))
     print(f"    {r.evaluations} candidates")
+    return FIGURES
 
 
 if __name__ == "__main__":

@@ -8,7 +8,12 @@ looser ones, each with its fitted tau against a tight-tolerance reference
 :func:`dualspin.core.fit.fit_mode`), at the default tolerance and at the
 loosest one whose tau stays within 0.5 %. The compiled
 steps land on the output grid (24 samples per nutation period), which is why
-its step count hardly changes with the tolerance.
+its step count hardly changes with the tolerance. ``main`` returns the figures (benchmarks/README.md).
+
+First, the first run on a fresh install: whole ``dualspin simulate paper_despin --model nonlinear
+--duration 900`` processes with an empty ``NUMBA_CACHE_DIR`` (numba compiles the integrator and
+caches it), then again with that cache (it loads it), wall and CPU (median of 3, each with a new
+cache directory); their difference is the compilation.
 """
 
 from __future__ import annotations
@@ -16,8 +21,10 @@ from __future__ import annotations
 import json
 import os
 import statistics
+import resource
 import subprocess
 import sys
+import tempfile
 import time
 
 from dualspin import load_example
@@ -60,6 +67,31 @@ def run(rtol):
     return statistics.median(times), r
 
 
+FIRST_RUN = ["-m", "dualspin.cli", "simulate", "paper_despin", "--model", "nonlinear", "--duration", "900"]
+
+
+def _process(cache_dir):
+    """Wall and CPU seconds of one whole ``dualspin simulate`` process on the numba cache ``cache_dir``."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, *FIRST_RUN], env=dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir)),
+                   capture_output=True, check=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def first_run(repeats=3):
+    """Median (wall, cpu) of the process on an empty numba cache, and of the next one on that cache."""
+    cold, cached = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as d:
+            cold.append(_process(d))
+            cached.append(_process(d))
+    med = lambda runs, i: statistics.median(r[i] for r in runs)  # noqa: E731
+    return (med(cold, 0), med(cold, 1)), (med(cached, 0), med(cached, 1))
+
+
 def baseline(rtol):
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     out = subprocess.run([sys.executable, "-c", BASELINE, str(rtol)], capture_output=True, text=True, env=env,
@@ -68,20 +100,43 @@ def baseline(rtol):
 
 
 def main():
+    figures = {}
+    (cold_wall, cold_cpu), (cached_wall, cached_cpu) = first_run()
+    print(f"first nonlinear simulate, empty numba cache (`dualspin {' '.join(FIRST_RUN[2:])}`, whole "
+          f"process): {cold_wall:.2f} s wall, {cold_cpu:.2f} s CPU; with the cache: {cached_wall:.2f} s wall, "
+          f"{cached_cpu:.2f} s CPU; compilation about {cold_cpu - cached_cpu:.2f} s CPU")
+    figures["first simulate, empty numba cache: wall"] = (cold_wall, "s")
+    figures["first simulate, empty numba cache: cpu"] = (cold_cpu, "s")
+    figures["simulate with the numba cache: wall"] = (cached_wall, "s")
+    figures["simulate with the numba cache: cpu"] = (cached_cpu, "s")
     t_ref, ref = run(1e-13)
     print(f"reference (rtol 1e-13): tau = {ref.tau_fit:.6f} s, {ref.steps} steps, {t_ref:.3f} s")
+    figures["reference rtol 1e-13: wall"] = (t_ref, "s")
     for rtol in (1e-10, 1e-6, 1e-3):
         el, r = run(rtol)
         err = abs(r.tau_fit / ref.tau_fit - 1)
         print(f"compiled, rtol {rtol:.0e}: {el:.3f} s wall, tau {r.tau_fit:.6f} s ({100 * err:.5f} % off), "
               f"{r.steps} steps, momentum drift {r.momentum_drift:.1e}")
+        figures[f"compiled rtol {rtol:.0e}: wall"] = (el, "s")
+        figures[f"compiled rtol {rtol:.0e}: tau error"] = {"value": 100 * err, "unit": "%"}
+        figures[f"compiled rtol {rtol:.0e}: steps"] = {"value": r.steps, "unit": "steps", "better": "none"}
+        figures[f"compiled rtol {rtol:.0e}: us/step"] = (1e6 * el / r.steps, "us")
+        figures[f"compiled rtol {rtol:.0e}: momentum drift"] = (r.momentum_drift, "")
         if rtol == 1e-10:
             t_default = el
+            print(f"warm 900 s run (default tolerance, in-process simulate): {el:.3f} s")
+            figures["warm 900 s run: wall"] = (el, "s")
     for rtol in (1e-10, 1e-3):
         b = baseline(rtol)
         err = abs(b["tau"] / ref.tau_fit - 1)
         print(f"solve_ivp + Python rhs, rtol {rtol:.0e}: {b['seconds']:.2f} s ({b['nfev']} rhs calls), "
               f"tau {b['tau']:.4f} s ({100 * err:.3f} % off); ratio to compiled default {b['seconds'] / t_default:.0f}x")
+        figures[f"solve_ivp + Python rhs rtol {rtol:.0e}: wall"] = (b["seconds"], "s")
+        figures[f"solve_ivp + Python rhs rtol {rtol:.0e}: rhs calls"] = {"value": b["nfev"], "unit": "calls",
+                                                                       "better": "none"}
+        figures[f"solve_ivp + Python rhs rtol {rtol:.0e}: ratio to compiled default"] = (
+            b["seconds"] / t_default, "x")
+    return figures
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Sweep speed: vectorised exact roots and closed forms against a python-control loop.
 
-Prints its figures; run ``python benchmarks/bench_sweep.py [--quick]``.
+Prints its figures and returns them (``main``, benchmarks/README.md); run
+``python benchmarks/bench_sweep.py [--quick]``.
 Baseline: for each design point, build the plant and controller with
 python-control, close the loop with ``control.feedback(...)``, take
 ``.poles()`` and pick the nutation root (nearest to the open-loop root).
@@ -53,10 +54,13 @@ def main(argv=None):
     n_side = int(1000 / np.sqrt(scale))
     axes = [sw.parse_vary(d, f"vehicle.spin_rate=20rpm:120rpm:{n_side}"),
             sw.parse_vary(d, f"vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:{n_side}")]
+    figures = {}
     t_exact, n_exact, cols = timed_sweep(d, axes, exact=True)
     methods = np.bincount(cols["nutation.root_method"], minlength=3)
     print(f"exact nutation roots + closed forms: {n_exact:.3g} points in {t_exact:.3f} s "
           f"({1e9 * t_exact / n_exact:.0f} ns/point); last chunk methods newton/continuation/nearest = {methods.tolist()}")
+    figures["exact roots + closed forms"] = (1e9 * t_exact / n_exact, "ns/point")
+    figures["exact roots + closed forms: points"] = {"value": n_exact, "unit": "points", "better": "none"}
 
     rng = np.random.default_rng(0)
     nb = 300 // scale + 20
@@ -65,12 +69,15 @@ def main(argv=None):
     per_point, roots = baseline(d, spins, ixzs)
     print(f"python-control loop (feedback + poles): {1e6 * per_point:.0f} us/point over {nb} points")
     print(f"speed-up per point: {per_point / (t_exact / n_exact):.0f}x")
+    figures["python-control loop (feedback + poles)"] = (1e6 * per_point, "us/point")
+    figures["speed-up per point"] = (per_point / (t_exact / n_exact), "x")
     # the same points through the vectorised solver agree with the baseline
     from dualspin.core.solve import exact_roots
     from dualspin.params import make_batch
     b = make_batch(d, {"vehicle.spin_rate": spins, "vehicle.Ixz_payload": ixzs})
     mine = exact_roots(b)[0].root
     print(f"max relative difference to the python-control roots: {np.max(np.abs(mine - roots) / np.abs(roots)):.2e}")
+    figures["max relative difference to the python-control roots"] = (np.max(np.abs(mine - roots) / np.abs(roots)), "")
 
     n_cf = int(10_000_000 / scale)
     k = int(round(n_cf ** 0.5))
@@ -78,6 +85,9 @@ def main(argv=None):
             sw.parse_vary(d, f"vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:{n_cf // k}")]
     t_cf, n, _ = timed_sweep(d, axes, exact=False)
     print(f"closed form: {n:.3g} points in {t_cf:.3f} s ({1e9 * t_cf / n:.0f} ns/point)")
+    figures["closed form"] = (1e9 * t_cf / n, "ns/point")
+    figures["closed form: points"] = {"value": n, "unit": "points", "better": "none"}
+    return figures
 
 
 if __name__ == "__main__":

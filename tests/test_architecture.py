@@ -14,7 +14,7 @@ ROOT = Path(dualspin.__file__).parent
 LAYERS = {
     "core": ["core"],
     "models": ["errors", "vehicle", "compensators", "plant", "margins"],
-    "io": ["units", "display", "config", "output"],
+    "io": ["units", "display", "config", "csvformat", "output"],
     "params": ["params"],
     "results": ["results"],
     "studies": ["analysis", "sampled", "frequency", "sweep", "montecarlo", "simulate", "design", "paper",

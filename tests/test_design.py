@@ -54,6 +54,7 @@ def test_tune_keeps_the_default_crossover_limit(detuned, tmp_path):
     assert a["loop"]["phase_margin_deg"] >= 30.0
 
 
+@pytest.mark.timing
 def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path):
     out = tmp_path / "tuned.toml"
     t0 = time.perf_counter()
@@ -73,12 +74,14 @@ def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path)
     assert a["nutation"]["tau_exact_s"] < analyze(before.vehicle, before.controller).nutation.tau_exact
 
 
-def test_notch_makes_the_mode_stable_over_the_band(tmp_path):
+@pytest.mark.xdist_group("cli-shared")
+def test_notch_makes_the_mode_stable_over_the_band(shared_cli):
     """The paper's own stage for example 2 is a lead biquad adding (160/80)^2 = 12 dB above the band;
     the leadlag family, allowed those 12 dB, damps the mode over 10-30 Hz."""
-    out = tmp_path / "notched.toml"
-    p = _cli("notch", "paper_pointing_no_notch", "--band", "10Hz:30Hz", "--family", "leadlag", "--max-hf-gain", "12",
-             "-o", str(out))
+    # the README's notch command, one run for both (tests/test_readme.py)
+    p = shared_cli("notch", "paper_pointing_no_notch", "--band", "10Hz:30Hz", "--family", "leadlag", "--max-hf-gain",
+                   "12", "-o", "{out}/out/notched.toml")
+    out = p.out / "out" / "notched.toml"
     assert p.returncode == 0, p.stderr
     d = load(out)
     assert d.controller.stages[-1].type == "biquad"
@@ -110,6 +113,7 @@ def test_tune_bad_input_is_one_line(detuned, args, key):
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in p.stderr
 
 
+@pytest.mark.timing     # its one stderr line holds only if the tune ends before the progress display (1 s)
 def test_infeasible_constraints_report_the_best_found(detuned, tmp_path):
     out = tmp_path / "never.toml"
     p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--constraint", "phase_margin>=85deg",

@@ -287,6 +287,8 @@ def _peak_rss_while_running(argv, cwd, seconds):
 GB = 1 << 30
 
 
+@pytest.mark.slow
+@pytest.mark.timing
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
     """A 10^9-point axis is generated chunk by chunk (it used to be built whole: over 4 GB in 12 s):
@@ -300,6 +302,8 @@ def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.slow
+@pytest.mark.timing
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
     """10^8 samples (and 10^12) are drawn chunk by chunk and summarised as they come (percentiles by

@@ -293,6 +293,7 @@ def test_reproduce_out_refuses_a_folder_with_other_files(tmp_path, no_compute):
 
 # -- 4. signals ------------------------------------------------------------------------------------
 
+@pytest.mark.timing     # stderr is the one line only if the first chunk is written before the progress display (1 s)
 def test_sigterm_removes_the_temporary_file(tmp_path):
     out = tmp_path / "big.csv"
     p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin", "--vary",
@@ -322,17 +323,35 @@ def test_signal_during_start_up_is_one_line(tmp_path, entry, sig, status):
     """Ctrl-C (or SIGTERM) while the numerical libraries load: "interrupted", no traceback. The
     ``dualspin`` entry point imports ``dualspin.cli`` (and the package): both are light, the
     heavy imports run inside ``main`` after its handlers are installed."""
-    p = subprocess.Popen([sys.executable, *entry, "analyze", "paper_despin"], cwd=tmp_path,
+    # A sitecustomize (loaded by every interpreter start-up) holds the first numpy import, the
+    # command's first heavy one, for 30 s and says so in a file: the signal lands while it loads.
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    marker = tmp_path / "loading"
+    (hook / "sitecustomize.py").write_text(
+        "import sys, time\n"
+        "class Hold:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'numpy':\n"
+        "            sys.meta_path.remove(self)\n"
+        f"            open({str(marker)!r}, 'w').close()\n"
+        "            time.sleep(30)\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, Hold())\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(hook), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.Popen([sys.executable, *entry, "analyze", "paper_despin"], cwd=tmp_path, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(0.6)
+    deadline = time.monotonic() + 30
+    while not marker.exists() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert marker.exists(), "the command did not reach its numerical imports"
     p.send_signal(sig)
     stdout, stderr = p.communicate(timeout=60)
-    if p.returncode == 0:
-        pytest.skip("the command finished before the signal")
     assert "Traceback" not in stderr
     assert (p.returncode, stderr) == (status, "dualspin: interrupted\n")
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["INT", "TERM"])
 def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path, sig, status):
     """The nonlinear integrator is compiled and cannot see a signal; it runs in segments of about

@@ -12,6 +12,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from dualspin import analyze, reproduce
 
 
@@ -84,6 +86,7 @@ def test_reproduce_table_rows():
     assert rep.to_markdown().startswith("| quantity |")
 
 
+@pytest.mark.timing
 def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce", "--out", str(tmp_path)],
@@ -100,11 +103,11 @@ def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
     assert len(json.loads((tmp_path / "table.json").read_text())["rows"]) == 6
 
 
-def test_reproduce_command_is_fast(tmp_path):
-    t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce"],
-                       capture_output=True, text=True, timeout=60)
-    elapsed = time.perf_counter() - t0
+@pytest.mark.timing
+@pytest.mark.xdist_group("cli-shared")
+def test_reproduce_command_is_fast(shared_cli):
+    p = shared_cli("reproduce", timeout=60)          # the README's first command: one run for both tests
+    elapsed = p.seconds
     assert p.returncode == 0, p.stderr
     assert "134.0" in p.stdout
     assert elapsed < 5.0, f"dualspin reproduce took {elapsed:.2f} s"

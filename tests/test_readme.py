@@ -13,17 +13,25 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
+# the commands' runs are shared with the tests that check the same command (conftest.shared_cli:
+# test_paper's reproduce, test_design's notch, test_report's report), which meet on one worker
+pytestmark = pytest.mark.xdist_group("cli-shared")
+
 
 def _commands():
     return [line[2:].split("#")[0].strip() for line in README.splitlines() if line.startswith("$ dualspin")]
 
 
-@pytest.mark.parametrize("cmd", _commands())
-def test_readme_command_runs(cmd, tmp_path):
+def _timed(cmd):
+    """``dualspin reproduce`` is timed by test_paper on the same (shared) run: whichever starts it runs alone."""
+    return pytest.param(cmd, marks=pytest.mark.timing) if cmd == "dualspin reproduce" else cmd
+
+
+@pytest.mark.parametrize("cmd", [_timed(c) for c in _commands()])
+def test_readme_command_runs(cmd, shared_cli):
     args = shlex.split(cmd)[1:]
-    args = [str(tmp_path / a) if a.startswith("out/") else a for a in args]
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", *args], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)
+    args = ["{out}/" + a if a.startswith("out/") else a for a in args]
+    p = shared_cli(*args, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip()
 

@@ -141,7 +141,7 @@ def test_repeated_modes_in_a_sweep_cross_without_a_jump(capsys):
     assert list(cols["flex_modes.0.repeated_group"]) == [0, 0, 1, 0, 0]
 
 
-@pytest.mark.parametrize("n_modes", [40, 200])
+@pytest.mark.parametrize("n_modes", [40, pytest.param(200, marks=pytest.mark.slow)])
 def test_any_number_of_modes(n_modes):
     """No argument-count limit and no overflow: 200 modes from 5 to 80 Hz, every root an eigenvalue."""
     freqs = [float(x) for x in 5 + 75 * np.arange(n_modes) / n_modes]

@@ -15,11 +15,14 @@ from .browser import chromium
 
 
 
+# the report is the README's command's, one run for both (tests/test_readme.py, conftest.shared_cli)
+pytestmark = pytest.mark.xdist_group("cli-shared")
+
+
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "r.html"
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", "examples/paper_despin.toml", "-o", str(out)],
-                       capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[1])
+def report(shared_cli):
+    p = shared_cli("report", "examples/paper_despin.toml", "-o", "{out}/out/report.html", timeout=300)
+    out = p.out / "out" / "report.html"
     assert p.returncode == 0, p.stderr
     assert "report:" in p.stderr            # progress on stderr
     return out

@@ -13,16 +13,11 @@ import os
 import sys
 from pathlib import Path
 
-try:  # Ctrl-C while numpy loads, before main's handling is in place: one line, no traceback
-    import numpy as np
-except KeyboardInterrupt:  # pragma: no cover - timing dependent
-    sys.stderr.write("dualspin: interrupted\n")
-    raise SystemExit(130) from None
-
 from .errors import DualSpinError
 
-# The numerical modules (``output``, ``textout`` and every study) are imported inside the commands,
-# after ``main`` has installed its signal handling, so an interrupted start-up ends with one line.
+# numpy, pint and the numerical modules (``output``, ``textout`` and every study) are imported inside
+# the commands, after ``main`` has installed its signal handling, so an interrupted start-up ends with
+# one line, and ``--version``, ``--help`` and ``COMMAND --help`` import none of them (README, "Start-up").
 
 EXIT_BAD_INPUT = 2
 
@@ -72,6 +67,8 @@ def _seed(name):
 def _finite_float(name):
     """argparse type: a finite float (no nan, no inf)."""
     def conv(text):
+        import numpy as np
+
         try:
             v = float(text)
         except ValueError:
@@ -117,6 +114,8 @@ def _check_outputs(args, *names) -> None:
 def cmd_sweep(args) -> int:
     import time
 
+    import numpy as np
+
     from .output import CsvSink, abort_all, commit_all, dumps, fmt_cell
     from . import sweep as sw
     from .config import load
@@ -127,15 +126,21 @@ def cmd_sweep(args) -> int:
     d = load(args.config)
     axes = [sw.parse_vary(d, v) for v in args.vary]
     total = math.prod(a.n for a in axes)
-    keep = args.json or args.plot or (total <= 60 and not args.csv)
+    keep = args.json or args.plot or (total <= 60 and not args.csv and not args.out)
     if keep and total > MAX_IN_MEMORY:
         raise DualSpinError(f"{total} points are too many for --json/--plot/the terminal table "
-                            f"(limit {MAX_IN_MEMORY}); stream them with --csv F", "--vary")
+                            f"(limit {MAX_IN_MEMORY}); stream them with --out F.parquet or --csv F", "--vary")
     if args.y and not args.plot:
         raise DualSpinError("--y only applies with --plot", "--y")
     if args.plot:  # fail fast, before the sweep runs and before any file is written
         _check_plot_format(args.plot)
     _check_outputs(args, "csv", "plot")
+    if args.out:   # the Parquet file: .parquet, writable, not the file of --csv or --plot
+        from .output import check_parquet_target
+        real = check_parquet_target(args.out, "--out")
+        for flag, other in (("--csv", args.csv), ("--plot", args.plot)):
+            if other is not None and Path(os.path.realpath(other)) == real and (real.is_file() or not real.exists()):
+                raise DualSpinError(f"{args.out} is also the file of {flag}", "--out")
     if args.plot:
         if args.y:
             names = [a.key for a in axes] + list(sw.evaluate(d, {}, args.exact, n=1))
@@ -144,17 +149,29 @@ def cmd_sweep(args) -> int:
                 hint = (f"did you mean {', '.join(near)}?" if near else
                         f"columns are {', '.join(names[:6])}, ... ({len(names)} in all, in docs/reference.md)")
                 raise DualSpinError(f"no result column {shorten(args.y)}; {hint}", "--y")
-    sink = CsvSink(args.csv) if args.csv else None
     bf, summ, parts = sw.BoundaryFinder(axes), sw.Summary(), []
     t0 = time.perf_counter()
-    result, part = None, None
+    result, part, sinks = None, None, []
     try:
+        if args.csv:
+            sinks.append(CsvSink(args.csv))
+        if args.out:
+            from . import __version__
+            from .display import column_metadata
+            from .output import ParquetSink, dataset_metadata
+            grid = [{"key": a.key, "start": float(a.at(0)), "stop": float(a.at(a.n - 1)), "n": a.n,
+                     "spacing": "log" if a.log else "linear"} for a in axes]
+            D = _display(args, d, axes)
+            sinks.append(ParquetSink(args.out, "--out", fields=lambda k: column_metadata(k, D),
+                                     metadata=dataset_metadata("sweep", d, args.config, [a.key for a in axes],
+                                                               __version__, grid=grid, exact=args.exact,
+                                                               grid_order="first key varies fastest")))
         with _client(args) as client, Progress(total, "sweep") as prog:
             for i0, values, cols in sw.run(d, axes, args.exact, chunk=args.chunk, workers=args.workers,
                                            client=client, progress=prog):
                 bf.feed(i0, cols)
                 summ.feed(cols)
-                if sink:
+                for sink in sinks:
                     sink.write(values, cols)
                 if keep:
                     parts.append({**values, **cols})
@@ -169,9 +186,9 @@ def cmd_sweep(args) -> int:
                                      design_point=design_parameters(d))
             target = Path(args.plot)
             part = plots.save(fig, target, commit=False, option="--plot")
-        commit_all([sink, part])   # both or neither
+        commit_all([*sinks, part])   # all or none
     except BaseException:
-        abort_all([sink, part])
+        abort_all([*sinks, part])
         raise
     if args.json:
         print(dumps(result.to_dict()))
@@ -203,24 +220,53 @@ def cmd_sweep(args) -> int:
               f"{D.text(b['key'], b['crossing'], '{:.6g}')}{' where ' + at if at else ''}")
     if len(bf.found) > 50:
         print(f"  ... {len(bf.found) - 50} more boundaries (see --json)")
-    if args.csv:
-        print(f"  wrote {args.csv}")
-    if args.plot:
-        print(f"  wrote {args.plot}")
+    for f in (args.csv, args.out, args.plot):
+        if f:
+            print(f"  wrote {f}")
     return 0
 
 
 def cmd_montecarlo(args) -> int:
-    from .output import dumps
+    from .output import CsvSink, abort_all, commit_all, dumps
     from . import montecarlo as mc
     from .config import load
     from .progress import Progress
 
     d = load(args.config)
     disps = [mc.parse_disperse(d, x) for x in args.disperse]
-    with _client(args) as client, Progress(args.samples, "montecarlo") as prog:
-        r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
-                   workers=args.workers, client=client, progress=prog)
+    _check_outputs(args, "csv")       # every output, before any computation
+    if args.out:
+        from .output import check_parquet_target
+        real = check_parquet_target(args.out, "--out")
+        if args.csv is not None and Path(os.path.realpath(args.csv)) == real and (real.is_file() or not real.exists()):
+            raise DualSpinError(f"{args.out} is also the file of --csv", "--out")
+    sinks = []
+    try:   # the per-sample rows (drawn parameters and results) streamed as they are computed
+        if args.csv:
+            sinks.append(CsvSink(args.csv))
+        if args.out:
+            from . import __version__
+            from .display import column_metadata
+            from .output import ParquetSink, dataset_metadata
+            D = _display(args, d, disps)
+            run_info = {"samples": args.samples, "seed": args.seed, "chunk": args.chunk,
+                        "exact": not args.closed_form, "dispersions": [x.to_dict() for x in disps],
+                        "row_order": "sample index (the index of worst)"}
+            sinks.append(ParquetSink(args.out, "--out", fields=lambda k: column_metadata(k, D),
+                                     metadata=dataset_metadata("montecarlo", d, args.config, [x.key for x in disps],
+                                                               __version__, montecarlo=run_info)))
+
+        def stream(i0, values, cols):
+            for sink in sinks:
+                sink.write(values, cols)
+
+        with _client(args) as client, Progress(args.samples, "montecarlo") as prog:
+            r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
+                       workers=args.workers, client=client, progress=prog, sink=stream if sinks else None)
+        commit_all(sinks)   # all or none
+    except BaseException:
+        abort_all(sinks)
+        raise
     if args.json:
         print(dumps(r.to_dict()))
         return 0
@@ -243,6 +289,9 @@ def cmd_montecarlo(args) -> int:
                                      for a, b in w.items() if a != "index") + f" (sample {w['index']})")
     if out["rejected"]:
         print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
+    for f in (args.csv, args.out):
+        if f:
+            print(f"  wrote {f}")
     return 0
 
 
@@ -267,9 +316,8 @@ def cmd_simulate(args) -> int:
         rtol=args.rtol, atol=args.atol)
     if opt.model == "nonlinear" and d.vehicle.has_nutation:
         from .core import nonlinear
-        cache = Path(nonlinear.__file__).parent / "__pycache__"
-        if not list(cache.glob("nonlinear.integrate-*.nbi")):
-            print("dualspin: compiling the nonlinear model (first run only, about 15 s)", file=sys.stderr)
+        if not nonlinear.is_cached():
+            print("dualspin: compiling the nonlinear model (first run only, about 2 s)", file=sys.stderr)
     a = analyze(d.vehicle, d.controller, d.name)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True):
@@ -541,6 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(append :log for log spacing); repeat for a grid")
     s.add_argument("--exact", action="store_true", help="also solve the exact closed-loop roots")
     s.add_argument("--csv", metavar="F", type=_path("--csv"), help="write every point to F (streamed)")
+    s.add_argument("--out", metavar="F.parquet", type=_path("--out"),
+                   help="write every point to the Apache Parquet file F.parquet (streamed; SI values, "
+                        "units and labels in the column metadata; docs/reference.md)")
     s.add_argument("--json", action="store_true", help="print {keys, points, boundaries}")
     s.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the result against the first key (PNG/SVG/PDF)")
     s.add_argument("--y", metavar="COLUMN", help="result column to plot (default: nutation tau or mode damping)")
@@ -649,6 +700,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--seed", type=_seed("--seed"), default=0, help="random seed (default 0)")
     m.add_argument("--closed-form", action="store_true", help="closed forms only (no exact roots)")
     m.add_argument("--json", action="store_true", help="print the JSON summary")
+    m.add_argument("--csv", metavar="F", type=_path("--csv"),
+                   help="write every sample (drawn parameters and results) to F (streamed)")
+    m.add_argument("--out", metavar="F.parquet", type=_path("--out"),
+                   help="write every sample to the Apache Parquet file F.parquet (streamed; SI values, "
+                        "units and labels in the column metadata; docs/reference.md)")
     _parallel_args(m)
     _units_arg(m)
     _keys_epilog(m)
@@ -680,7 +736,7 @@ def _display(args, d, axes=()):
 
 
 def _parallel_args(p) -> None:
-    from .sweep import CHUNK
+    from .parallel import CHUNK
 
     p.add_argument("--chunk", type=_positive_int("--chunk"), default=CHUNK, metavar="N",
                    help=f"points per chunk (default {CHUNK})")

@@ -30,14 +30,16 @@ import math
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
-from scipy.signal import BadCoefficients
 
 from .core.controller import PADE_ORDER, stage_coefficients
 from .errors import ControllerError
 from .vehicle import Check, raise_first, value_at
+
+if TYPE_CHECKING:  # pragma: no cover - python-control is imported where a system is built or read (start-up)
+    import control
 
 # type -> {key: kind}, the parameter kinds used by config parsing
 STAGE_KEYS: dict[str, dict[str, str]] = {
@@ -263,6 +265,8 @@ class Controller:
         >>> c.sampling.sample_time, c.num.round(9).tolist()
         (0.1, [6.0, 2.0])
         """
+        import control
+
         if not isinstance(sys, control.LTI):
             raise ControllerError(f"expected a python-control system, got {type(sys).__name__}", "controller")
         if sys.ninputs != 1 or sys.noutputs != 1:
@@ -290,12 +294,16 @@ class Controller:
     @cached_property
     def tf(self) -> control.TransferFunction:
         """The rational part of G(s) as a python-control TransferFunction (no delay)."""
+        import control
+
         return control.tf(self.num, self.den)
 
     def pade_tf(self, order: int = PADE_ORDER) -> control.TransferFunction:
         """G(s) with the delay replaced by its Pade approximant of ``order``."""
         if self.delay == 0:
             return self.tf
+        import control
+
         n, d = control.pade(self.delay, order)
         return self.tf * control.tf(n, d)
 
@@ -387,6 +395,9 @@ def inverse_tustin(sys) -> tuple[np.ndarray, np.ndarray]:
     >>> (num / den[0]).round(9).tolist(), (den / den[0]).round(9).tolist()
     ([1.0, 0.5], [1.0, 2.0, 0.0])
     """
+    import control
+    from scipy.signal import BadCoefficients
+
     T = float(sys.dt)
     tf = control.tf(sys)
     N = np.trim_zeros(np.asarray(tf.num[0][0], float), "f")

@@ -56,7 +56,7 @@ from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
 from .results import evaluate_batch, mode_names
-from .units import check_range, cli_quantity, parse_quantity, shorten, ureg
+from .units import check_range, cli_quantity, parse_quantity, registry, shorten
 
 OBJECTIVES = ("nutation", "flex", "all")
 BAND_POINTS = 25
@@ -104,6 +104,7 @@ def _in_file_unit(design: Design, key: str, x: float) -> float:
     """``x`` in the unit the configuration wrote ``key`` in, as SI."""
     raw = get_path(design.raw, key)
     if isinstance(raw, str):
+        ureg = registry()
         q = ureg.Quantity(raw)
         return float(ureg.Quantity(x, q.units).to_base_units().magnitude)
     return x
@@ -551,6 +552,7 @@ def _format_like(original, x: float, kind: str, digits: int = DIGITS):
 
     unit = unit_as_written(original)
     if unit:
+        ureg = registry()
         base = "Hz" if kind == "frequency" else ureg.Quantity(1.0, unit).to_base_units().units
         try:
             return f"{ureg.Quantity(x, base).to(unit).magnitude:.{digits}g} {unit}"

@@ -28,9 +28,7 @@ import math
 import re
 from typing import NamedTuple
 
-import pint
-
-from .units import KINDS, ureg
+from .units import KINDS, KNOWN_UNITS, convertible, from_si, registry
 
 SYSTEMS = ("input", "si", "imperial")
 
@@ -173,11 +171,15 @@ def unit_as_written(value) -> str | None:
         return None
     m = _NUMBER.match(value)
     text = value[m.end():].strip() if m else ""
+    if text in KNOWN_UNITS:              # without pint (dualspin.units, "Start-up")
+        return text
+    import pint
+
     try:
         if text:
-            ureg.Quantity(1.0, text)
+            registry().Quantity(1.0, text)
             return text
-        q = ureg.Quantity(value)
+        q = registry().Quantity(value)
     except Exception:  # noqa: BLE001 - a value that loaded is parsable; be safe for display
         return None
     if not isinstance(q, pint.Quantity) or q.unitless:
@@ -227,7 +229,7 @@ class Display:
         if not u:
             return si
         base = "Hz" if e.kind == "frequency" else KINDS["angular_rate" if e.kind == "spin_rate" else e.kind].si
-        return float(ureg.Quantity(si, base).to(u).magnitude)
+        return from_si(si, base, u)
 
     def factor(self, key: str) -> float:
         """Display value per SI unit (every display unit here is linear in SI)."""
@@ -259,16 +261,36 @@ def _get(raw, key):
 
 def _compatible(unit: str, kind: str) -> bool:
     base = "Hz" if kind == "frequency" else KINDS["angular_rate" if kind == "spin_rate" else kind].si
-    try:
-        ureg.Quantity(1.0, unit).to(base)
-        return True
-    except Exception:  # noqa: BLE001
-        return False
+    return convertible(unit, base)
 
 
 def label(key: str, display: Display | None = None) -> str:
     """The axis label of ``key`` (a result column or an input key) in ``display`` (default SI)."""
     return (display or Display(system="si")).label(key)
+
+
+def stored_unit(key: str) -> str:
+    """The unit of ``key``'s values as dualspin stores them (JSON, CSV, Parquet): SI, Hz for
+    ``frequency`` keys, degrees for phases, ``""`` for plain numbers (damping ratios as fractions,
+    couplings, gains, yes/no, counts); ``KeyError`` for an unknown name."""
+    e = entry(key)
+    if e.result:
+        return "" if e.kind in ("%", "yes/no") else e.kind
+    return "rad" if e.kind == "angle" else UNITS[e.kind]["si"]
+
+
+def column_metadata(key: str, display: Display | None = None) -> dict[str, str]:
+    """A stored column's metadata (Parquet field metadata): ``label``, ``symbol``, ``unit`` (of the
+    stored value, :func:`stored_unit`), ``display_unit`` and ``display_factor`` (the unit dualspin
+    shows it in under ``display``, default SI, and the display value per stored unit); ``{}`` for a
+    name the registry does not know."""
+    try:
+        e = entry(key)
+    except KeyError:
+        return {}
+    d = display or Display(system="si")
+    return {"label": e.label, "symbol": e.symbol, "unit": stored_unit(key), "display_unit": d.unit(key),
+            "display_factor": repr(float(d.factor(key)))}
 
 
 def keys_help() -> str:

@@ -5,18 +5,24 @@ The margins themselves are computed in :mod:`dualspin.core.margins`.
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .compensators import as_controller
 from .core.margins import Margins, loop_margins
 from .core.solve import is_stable
 
+if TYPE_CHECKING:  # pragma: no cover - python-control is imported by rigid_loop_tf only (start-up)
+    import control
+
 __all__ = ["Margins", "rigid_loop_tf", "rigid_loop_margins", "loop_dict"]
 
 
 def rigid_loop_tf(Izz_payload: float, controller) -> control.TransferFunction:
     """H(s) = G(s) / (Izz^P s^2), rational part (delay excluded)."""
+    import control
+
     c = as_controller(controller)
     return control.tf(c.num, Izz_payload * np.polymul(c.den, [1.0, 0.0, 0.0]))
 

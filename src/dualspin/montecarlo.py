@@ -213,8 +213,13 @@ def _metric_columns(cols: dict, exact: bool) -> list[str]:
 
 
 def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact: bool = True,
-        chunk: int = CHUNK, workers: int | None = None, client=None, progress=None) -> MonteCarloResult:
-    """Draw ``samples`` designs, analyse each, and summarise (see module docstring)."""
+        chunk: int = CHUNK, workers: int | None = None, client=None, progress=None,
+        sink=None) -> MonteCarloResult:
+    """Draw ``samples`` designs, analyse each, and summarise (see module docstring).
+
+    ``sink(i0, values, columns)``, when given, is called for every chunk in sample order as it is
+    summarised: the per-sample rows, ``values`` the drawn parameters (key -> SI array) and
+    ``columns`` the result columns of samples ``i0, i0 + 1, ...`` (the indices of ``worst``)."""
     if samples < 1:
         raise ConfigError(f"--samples must be at least 1, got {samples}", "--samples")
     if len({d.key for d in disps}) != len(disps):
@@ -229,6 +234,8 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact:
     rejected: dict[str, int] = {}
     n = 0
     for values, cols, rej in results:        # streamed: nothing per sample is kept beyond a chunk
+        if sink is not None:
+            sink(n, values, cols)
         for k, v in rej.items():
             rejected[k] = rejected.get(k, 0) + v
         for k in _metric_columns(cols, exact):

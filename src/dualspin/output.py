@@ -269,23 +269,28 @@ def save_figure(fig, path, commit: bool = True, option: str | None = None):
 
 
 class CsvSink:
-    """Streams column chunks (sweep points, time histories) into a CSV file written atomically
-    (temp file, renamed at the end; a device is written directly)."""
+    """Streams column chunks (sweep points, Monte Carlo samples, time histories) into a CSV file
+    written atomically (temp file, renamed at the end; a device is written directly), each chunk
+    formatted whole (:class:`dualspin.csvformat.CsvFormatter`: the bytes of per-row ``"%.10g"``)."""
 
     def __init__(self, path, option: str | None = "--csv"):
+        from .csvformat import CsvFormatter
+
         self.path = Path(path)
-        self.out = OutputFile(path, option)
+        self.out = OutputFile(path, option, binary=True)
         self.header = None
+        self.formatter = CsvFormatter()
 
     def write(self, values: dict, cols: dict) -> None:
         data = {**values, **cols}
         if self.header is None:
             self.header = list(data)
-            self.out.write(",".join(self.header) + "\n")
-        arrs = [np.asarray(data[k]) for k in self.header]
-        fmt = ",".join("%d" if a.dtype == bool or a.dtype.kind in "iu" else "%.10g" for a in arrs)
-        rows = zip(*[a.astype(int).tolist() if a.dtype == bool else a.tolist() for a in arrs])
-        self.out.write("\n".join(fmt % r for r in rows) + "\n")
+            self.out.write((",".join(self.header) + "\n").encode())
+        cols = [np.asarray(data[k]) for k in self.header]
+        n = len(cols[0]) if cols else 0
+        for i in range(0, n, CSV_BLOCK):       # the buffers stay bounded for a long column (simulate)
+            for part in self.formatter.format([c[i:i + CSV_BLOCK] for c in cols]):
+                self.out.write(part)
 
     def finish(self) -> None:
         self.out.finish()
@@ -297,6 +302,133 @@ class CsvSink:
         self.out.commit()
 
     def abort(self) -> None:
+        self.out.abort()
+
+
+CSV_BLOCK = 1 << 16            # rows formatted at once by CsvSink
+
+
+# -- Apache Parquet: the columnar format of large sweeps and Monte Carlo runs ---------------------
+
+PARQUET_ROW_GROUP = 1 << 16    # rows per row group, at least (smaller chunks are gathered)
+STORED_UNITS = ("SI (kg m^2, N m/rad, rad/s, s, N/m, N s/m, kg, m), Hz for frequency keys and *_hz columns, "
+                "angles in degrees, damping ratios as fractions; each column's unit is in its field metadata")
+
+
+def check_parquet_target(path, option: str | None = "--out") -> Path:
+    """:func:`check_target` for a Parquet file: the name must end in ``.parquet``."""
+    if Path(os.fspath(path)).suffix.lower() != ".parquet":
+        raise DualSpinError(f"{path}: a Parquet file name must end in .parquet", option)
+    return check_target(path, option)
+
+
+def dataset_metadata(command: str, design, source: str, keys, version: str, **extra) -> dict[str, str]:
+    """The key-value metadata of a Parquet file (docs/reference.md, "Parquet"): the dualspin version,
+    the command, the configuration (as given, its name, and the table as loaded, in JSON), the
+    units of the stored values, the varied keys, and ``extra`` (JSON unless text) as ``dualspin.KEY``."""
+    meta = {"dualspin.version": version, "dualspin.command": command, "dualspin.config": str(source),
+            "dualspin.name": design.name, "dualspin.configuration": json.dumps(_clean(design.raw), default=str),
+            "dualspin.units": STORED_UNITS, "dualspin.keys": json.dumps(list(keys))}
+    for k, v in extra.items():
+        meta[f"dualspin.{k}"] = v if isinstance(v, str) else json.dumps(_clean(v), allow_nan=False)
+    return meta
+
+
+def _arrow_array(pa, a: np.ndarray, type_):
+    """An Arrow array of ``type_`` (``pa.from_numpy_dtype`` of a column) over the numpy column ``a``:
+    its buffer itself (booleans bit-packed), without ``pa.array``'s pandas checks (whose first call
+    imports pandas where it is installed: 0.2 s)."""
+    if type_ == pa.bool_():
+        buf = pa.py_buffer(np.packbits(a.astype(bool, copy=False), bitorder="little"))
+    else:
+        buf = pa.py_buffer(np.ascontiguousarray(a, dtype=type_.to_pandas_dtype()))
+    return pa.Array.from_buffers(type_, len(a), [None, buf])
+
+
+class ParquetSink:
+    """Streams column chunks (sweep points, Monte Carlo samples) into an Apache Parquet file
+    (pyarrow's ``ParquetWriter``, one row group per :data:`PARQUET_ROW_GROUP` rows or more), written
+    atomically like every output (temp file renamed at commit; a device or FIFO written directly).
+
+    The column types are those of the arrays (float64, bool, int8/int64); ``fields(key)`` gives each
+    column's field metadata (label, symbol, unit, ...) and ``metadata`` the file's key-value metadata.
+    Values are stored as computed (SI), non-finite ones as IEEE NaN and +-inf, none null."""
+
+    def __init__(self, path, option: str | None = "--out", fields=None, metadata: dict | None = None,
+                 row_group: int = PARQUET_ROW_GROUP):
+        self.path = Path(path)
+        self.option = option
+        self.fields = fields or (lambda key: {})
+        self.metadata = dict(metadata or {})
+        self.row_group = row_group
+        self.schema = None
+        self.writer = None
+        self._pending: list = []
+        self._rows = 0
+        self.out = OutputFile(path, option, binary=True)
+
+    def _error(self, e: Exception) -> DualSpinError:
+        self.abort()
+        reason = getattr(e, "strerror", None) or str(e) or type(e).__name__
+        return DualSpinError(f"{self.path}: cannot write: {reason}", self.option)
+
+    def write(self, values: dict, cols: dict) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        data = {**values, **cols}
+        try:
+            if self.schema is None:
+                self.schema = pa.schema(
+                    [pa.field(k, pa.from_numpy_dtype(np.asarray(v).dtype), nullable=False,
+                              metadata=self.fields(k) or None) for k, v in data.items()],
+                    metadata=self.metadata)
+                self.writer = pq.ParquetWriter(self.out.f, self.schema, compression="snappy",
+                                               use_dictionary=False, write_statistics=True)
+            table = pa.Table.from_arrays([_arrow_array(pa, np.asarray(data[f.name]), f.type) for f in self.schema],
+                                         schema=self.schema)
+            self._pending.append(table)
+            self._rows += table.num_rows
+            if self._rows >= self.row_group:
+                self._flush()
+        except (OSError, pa.ArrowException) as e:
+            raise self._error(e) from None
+
+    def _flush(self) -> None:
+        import pyarrow as pa
+
+        if self._pending:
+            table = pa.concat_tables(self._pending)
+            self._pending, self._rows = [], 0
+            self.writer.write_table(table, row_group_size=max(table.num_rows, 1))
+
+    def finish(self) -> None:
+        """Write the last row group and the footer, and complete the file (not yet in place)."""
+        import pyarrow as pa
+
+        try:
+            if self.writer is not None:
+                self._flush()
+                self.writer.close()
+                self.writer = None
+        except (OSError, pa.ArrowException) as e:
+            raise self._error(e) from None
+        self.out.finish()
+
+    def publish(self) -> None:
+        self.out.publish()
+
+    def commit(self) -> None:
+        self.finish()
+        self.publish()
+
+    def abort(self) -> None:
+        """Drop the temporary file (never raises)."""
+        if self.writer is not None:
+            with contextlib.suppress(Exception):
+                self.writer.close()
+            self.writer = None
+        self._pending = []
         self.out.abort()
 
 

@@ -8,10 +8,11 @@ there are; results come back in submission order.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import itertools
 import os
 from collections import deque
+
+CHUNK = 1 << 16      # points per chunk of a sweep or a Monte Carlo run (``--chunk``'s default)
 
 
 def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None):
@@ -37,6 +38,8 @@ def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=N
                     progress.update(size(args) if size else 1)
                 yield out
             return
+        import concurrent.futures as cf
+
         pool = cf.ThreadPoolExecutor(workers)
         submit = lambda args: pool.submit(fn, *args)  # noqa: E731
         window = 2 * workers

@@ -7,12 +7,16 @@ becomes :class:`~dualspin.core.plant.PlantParams` by :func:`plant_params`.
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .core import plant as core_plant
 from .core.plant import MODELS, PlantParams, _combine, dipoles, state_matrices
 from .vehicle import DualSpinVehicle
+
+if TYPE_CHECKING:  # pragma: no cover - python-control is imported by the functions that build a system (start-up)
+    import control
 
 __all__ = ["MODELS", "plant_params", "stiffness_polynomials", "plant_tf", "eq6_tf", "eq7_tf", "eq8_tf",
            "eq24_tf", "state_space", "state_names", "dipoles"]
@@ -51,6 +55,8 @@ def plant_tf(vehicle: DualSpinVehicle, model: str = "coupled", passive: bool = T
     """theta_z / T_z with every mode: exact coupled (default) or Eq. (24)'s product. With a
     ``[damper]`` (and ``passive``) the coupled plant comes from :func:`state_space`, which carries the
     damper's degree of freedom (no dipole form); Eq. (24) is the paper's plant, without it."""
+    import control
+
     if model == "coupled" and passive and vehicle.damper is not None:
         return control.tf(state_space(vehicle, passive=True))
     W, S = stiffness_polynomials(vehicle, model, passive)
@@ -59,6 +65,8 @@ def plant_tf(vehicle: DualSpinVehicle, model: str = "coupled", passive: bool = T
 
 def eq6_tf(vehicle: DualSpinVehicle) -> control.TransferFunction:
     """Eq. (6): theta_z/T_z = (s^2 + omega_n^2) / [Izz^P s^2 ((1 - r) s^2 + omega_n^2)]."""
+    import control
+
     _need_nutation(vehicle)
     wn2, r = vehicle.omega_n**2, vehicle.r
     return control.tf([1.0, 0.0, wn2], vehicle.Izz_payload * np.array([1 - r, 0.0, wn2, 0.0, 0.0]))
@@ -66,6 +74,8 @@ def eq6_tf(vehicle: DualSpinVehicle) -> control.TransferFunction:
 
 def eq7_tf(vehicle: DualSpinVehicle) -> control.TransferFunction:
     """Eq. (7): omega_x/T_z = (Ixz^P s / Ixx) / [Izz^P ((1 - r) s^2 + omega_n^2)]."""
+    import control
+
     _need_nutation(vehicle)
     wn2, r = vehicle.omega_n**2, vehicle.r
     return control.tf([vehicle.Ixz_payload / vehicle.Ixx, 0.0],
@@ -74,6 +84,8 @@ def eq7_tf(vehicle: DualSpinVehicle) -> control.TransferFunction:
 
 def eq8_tf(vehicle: DualSpinVehicle) -> control.TransferFunction:
     """Eq. (8): omega_z/omega_x = (s^2 + omega_n^2) / (s^2 Ixz^P / Ixx); needs Ixz^P != 0."""
+    import control
+
     _need_nutation(vehicle)
     if vehicle.Ixz_payload == 0:
         raise ValueError("Eq. 8 is undefined for Ixz_payload = 0 (no coupling path)")
@@ -117,6 +129,8 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
     it is left out unless asked for, since its pole at s = 0 is not part of
     the loop.
     """
+    import control
+
     A, B, iz = state_matrices(plant_params(vehicle, passive))
     B = B[:, None]
     names = state_names(vehicle, passive=passive)

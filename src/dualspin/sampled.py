@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from .compensators import Controller, Sampling
@@ -25,6 +25,9 @@ from .errors import ConfigError
 from .margins import loop_dict
 from .plant import plant_params
 from .vehicle import DualSpinVehicle
+
+if TYPE_CHECKING:  # pragma: no cover - python-control discretises the controller, imported there (start-up)
+    import control
 
 
 class AliasingWarning(UserWarning):
@@ -55,6 +58,8 @@ def check_nyquist(vehicle: DualSpinVehicle, sampling: Sampling) -> list[str]:
 
 def discrete_controller(controller: Controller, sampling: Sampling) -> control.StateSpace:
     """G(s) by Tustin's rule (prewarped if asked); a transport delay of G enters by its Pade form."""
+    import control
+
     G = control.ss(controller.pade_tf(6))        # discretise the state space: well conditioned as T -> 0
     return control.sample_system(G, sampling.sample_time, method="tustin", prewarp_frequency=sampling.prewarp)
 
@@ -90,6 +95,8 @@ def rigid_loop_z(Izz_payload: float, controller: Controller, sampling: Sampling)
     1/(Izz^P s^2) discretised exactly under the zero-order hold with the computation delay tau_d
     (the hold of :mod:`dualspin.core.sampled`: Phi = [[1, T], [0, 1]],
     Gamma0 = [h^2/2, h]/Izz^P with h = T - tau_d, Gamma1 = [[1, h], [0, 1]] [tau_d^2/2, tau_d]/Izz^P)."""
+    import control
+
     T, td = sampling.sample_time, sampling.compute_delay
     h = T - td
     Phi = np.array([[1.0, T], [0.0, 1.0]])

@@ -26,10 +26,8 @@ from .params import make_batch, parameter_kind
 from .results import evaluate_batch, stability_columns
 from .config import Design
 from .errors import ConfigError
-from .parallel import ordered_map
+from .parallel import CHUNK, ordered_map
 from .units import cli_quantity, shorten
-
-CHUNK = 1 << 16
 
 
 class Axis:

@@ -17,6 +17,14 @@ at most :data:`MAX_QUANTITY_CHARS` characters and :data:`MAX_OPERATORS`
 operators, every exponent a plain number of magnitude at most
 :data:`MAX_EXPONENT`, no power of a power. Every parsed value must be zero or
 within the magnitude range of its kind in :data:`KINDS`.
+
+Start-up: importing pint and building its registry take about half a second, so the registry
+(:func:`registry`, also ``units.ureg`` and ``units.Q_``) is built on first use, and a quantity
+string of the plain form ``"<number> <unit>"`` with one of the unit spellings of
+:data:`SI_PER_UNIT` (those of the examples and of the display) is converted by pint's own
+conversion factor, kept here, without pint: the same float, to the bit (``tests/test_startup.py``
+checks every factor against the registry). Anything else (another unit, an expression, an error)
+goes through pint.
 """
 
 from __future__ import annotations
@@ -24,17 +32,40 @@ from __future__ import annotations
 import math
 import re
 import reprlib
+import threading
 from numbers import Real
-from typing import NamedTuple
-
-import pint
-from pint.util import string_preprocessor
+from typing import TYPE_CHECKING, NamedTuple
 
 from .errors import ConfigError
 
-ureg = pint.UnitRegistry(on_redefinition="ignore")
-ureg.define("hertz = revolution / second = Hz")
-Q_ = ureg.Quantity
+if TYPE_CHECKING:  # pragma: no cover
+    import pint
+
+_REGISTRY = None
+_REGISTRY_LOCK = threading.Lock()
+
+
+def registry() -> "pint.UnitRegistry":
+    """The one pint registry of dualspin (``hertz = revolution / second``), built on first use."""
+    global _REGISTRY
+    if _REGISTRY is None:
+        with _REGISTRY_LOCK:            # one registry even if threads ask at once: quantities of two never mix
+            if _REGISTRY is None:
+                import pint
+
+                reg = pint.UnitRegistry(on_redefinition="ignore")
+                reg.define("hertz = revolution / second = Hz")
+                _REGISTRY = reg
+    return _REGISTRY
+
+
+def __getattr__(name: str):
+    """``ureg`` (the registry) and ``Q_`` (its Quantity), built on first use (PEP 562)."""
+    if name == "ureg":
+        return registry()
+    if name == "Q_":
+        return registry().Quantity
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class Kind(NamedTuple):
@@ -68,6 +99,75 @@ MAX_OPERATORS = 32         # most operators (* / ** and implicit products) in on
 MAX_EXPONENT = 100         # largest |exponent| after ** or ^
 MAX_STAGES = 16            # most controller stages, and highest order of one tf list
 
+# SI unit of a kind -> {unit as written: SI value of one unit}, each pint's own conversion factor
+# (``registry().Quantity(1, unit).to(si).magnitude``; an int where pint's is, as the product is then exact);
+# ``"<number> <unit>"`` with one of these is ``number * factor``, pint's very arithmetic (module docstring)
+SI_PER_UNIT: dict[str, dict[str, float]] = {
+    "kg * m**2": {"kg*m**2": 1, "slug*ft**2": 1.3558179483314006},
+    "rad / s": {"rad/s": 1, "rpm": 0.10471975511965977, "Hz": 6.283185307179586, "deg/s": 0.017453292519943295},
+    "s": {"s": 1, "ms": 0.001, "min": 60},
+    "N * m / rad": {"N*m/rad": 1, "ft*lbf/deg": 77.68264622747554, "ft*lbf/rad": 1.3558179483314001,
+                    "N*m/deg": 57.29577951308232},
+    "dimensionless": {"%": 0.01},
+    "rad": {"rad": 1, "deg": 0.017453292519943295},
+    "kg": {"kg": 1, "slug": 14.59390293720637},
+    "m": {"m": 1, "ft": 0.30479999999999996},
+    "N / m": {"N/m": 1, "lbf/ft": 14.59390293720637},
+    "N * s / m": {"N*s/m": 1, "lbf*s/ft": 14.59390293720637},
+}
+# the other way, for display: base (an SI unit, or Hz) -> {unit: pint's factor of Quantity(x, base).to(unit)}
+UNIT_PER_SI: dict[str, dict[str, float]] = {
+    "kg * m**2": {"kg*m**2": 1.0, "slug*ft**2": 0.7375621492772655},
+    "rad / s": {"rad/s": 1.0, "rpm": 9.549296585513721, "Hz": 0.15915494309189535, "deg/s": 57.29577951308232},
+    "Hz": {"Hz": 1.0, "rad/s": 6.283185307179586, "rpm": 60.0},
+    "s": {"s": 1.0, "ms": 1000.0, "min": 0.016666666666666666},
+    "N * m / rad": {"N*m/rad": 1.0, "ft*lbf/deg": 0.012872887942974197, "ft*lbf/rad": 0.7375621492772655,
+                    "N*m/deg": 0.017453292519943295},
+    "dimensionless": {"%": 100.0},
+    "rad": {"rad": 1.0, "deg": 57.29577951308232},
+    "kg": {"kg": 1.0, "slug": 0.06852176585679173},
+    "m": {"m": 1.0, "ft": 3.2808398950131235},
+    "N / m": {"N/m": 1.0, "lbf/ft": 0.06852176585679173},
+    "N * s / m": {"N*s/m": 1.0, "lbf*s/ft": 0.06852176585679173},
+}
+KNOWN_UNITS = frozenset(u for t in (SI_PER_UNIT, UNIT_PER_SI) for d in t.values() for u in d)
+# "<number> <unit>": a number as pint's tokenizer reads it (no leading zeros: pint reads '070 rpm' as 0 rpm)
+_SIMPLE = re.compile(r"\s*([-+]?(?:(?:0|[1-9]\d*)(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?)"
+                     r"\s*\*?\s*([A-Za-z%][A-Za-z0-9*/%]*)\s*")
+
+
+def _simple_si(text: str, si: str) -> float | None:
+    """The SI value of ``text`` when it is ``"<number> <unit>"`` with a unit of :data:`SI_PER_UNIT` for ``si``
+    (pint's result, to the bit), else None."""
+    m = _SIMPLE.fullmatch(text)
+    f = SI_PER_UNIT.get(si, {}).get(m.group(2)) if m else None
+    if f is None:
+        return None
+    t = m.group(1)
+    number = int(t) if t.lstrip("+-").isdigit() else float(t)     # pint's magnitude: an int for an integer
+    return float(number * f)
+
+
+def from_si(x: float, base: str, unit: str) -> float:
+    """``x`` in ``base`` (an SI unit of :data:`KINDS`, or Hz) converted to ``unit``: pint's
+    ``Quantity(x, base).to(unit)``, without pint for the units of :data:`UNIT_PER_SI`."""
+    f = UNIT_PER_SI.get(base, {}).get(unit)
+    if f is not None:
+        return float(x * f)
+    return float(registry().Quantity(x, base).to(unit).magnitude)
+
+
+def convertible(unit: str, base: str) -> bool:
+    """Whether ``unit`` converts to ``base`` (an SI unit of :data:`KINDS`, or Hz)."""
+    if unit in UNIT_PER_SI.get(base, {}):
+        return True
+    try:
+        registry().Quantity(1.0, unit).to(base)
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
 _EXPONENT = re.compile(r"\s*(\()?\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)(?![\w.])\s*(?(1)\))")
 
 
@@ -83,6 +183,8 @@ def _check_complexity(text: str, key: str) -> None:
     if len(text) > MAX_QUANTITY_CHARS:
         raise ConfigError(f"{shorten(text)} is too long for a quantity (at most {MAX_QUANTITY_CHARS} "
                           "characters)", key)
+    from pint.util import string_preprocessor
+
     s = string_preprocessor(text)       # what pint will parse: '^' -> '**', superscripts -> '**(n)'
     if s.count("*") + s.count("/") > MAX_OPERATORS:
         raise ConfigError(f"{shorten(text)} is too complex for a quantity (at most {MAX_OPERATORS} "
@@ -176,30 +278,42 @@ def parse_quantity(value, key: str, kind: str) -> float:
         except OverflowError:
             raise ConfigError(f"{value:.6g} is outside the representable range", key) from None
     elif isinstance(value, str):
-        _check_complexity(value, key)
-        try:
-            q = ureg.Quantity(value)
-        except Exception:
-            raise ConfigError(f"cannot parse {shorten(value)} as {what}", key) from None
-        if not isinstance(q, pint.Quantity):
-            q = Q_(q, "dimensionless")
-        if kind == "dimensionless" and not (q.unitless or q.units == ureg.percent):
-            # pint takes deg, rad, rpm/Hz ratios... as dimensionless: '0.012 deg' would silently be 2e-4
-            raise ConfigError(f"{shorten(value)} has units {q.units:~}; expected a plain number "
-                              "or a percentage ('1.2 %')", key)
-        try:
-            x = float(q.to(si).magnitude)
-        except pint.DimensionalityError:
-            raise ConfigError(
-                f"{shorten(value)} has dimension {q.dimensionality}; expected {what}", key
-            ) from None
-        except (OverflowError, ArithmeticError, ValueError, TypeError):
-            raise ConfigError(f"{shorten(value)} is outside the representable range", key) from None
+        x = _simple_si(value, si) if len(value) <= MAX_QUANTITY_CHARS else None
+        if x is None:
+            x = _pint_si(value, key, kind)
         if kind == "frequency":
             x /= 2.0 * math.pi  # rad/s -> Hz
     else:
         raise ConfigError(f"expected {what}, got {type(value).__name__} {reprlib.repr(value)}", key)
     return check_range(x, key, kind, value)
+
+
+def _pint_si(value: str, key: str, kind: str) -> float:
+    """The SI value of the quantity string ``value`` of ``kind``, parsed by pint (after the checks of
+    :func:`_check_complexity`)."""
+    import pint
+
+    si, what = KINDS[kind].si, KINDS[kind].what
+    _check_complexity(value, key)
+    ureg = registry()
+    try:
+        q = ureg.Quantity(value)
+    except Exception:
+        raise ConfigError(f"cannot parse {shorten(value)} as {what}", key) from None
+    if not isinstance(q, pint.Quantity):
+        q = ureg.Quantity(q, "dimensionless")
+    if kind == "dimensionless" and not (q.unitless or q.units == ureg.percent):
+        # pint takes deg, rad, rpm/Hz ratios... as dimensionless: '0.012 deg' would silently be 2e-4
+        raise ConfigError(f"{shorten(value)} has units {q.units:~}; expected a plain number "
+                          "or a percentage ('1.2 %')", key)
+    try:
+        return float(q.to(si).magnitude)
+    except pint.DimensionalityError:
+        raise ConfigError(
+            f"{shorten(value)} has dimension {q.dimensionality}; expected {what}", key
+        ) from None
+    except (OverflowError, ArithmeticError, ValueError, TypeError):
+        raise ConfigError(f"{shorten(value)} is outside the representable range", key) from None
 
 
 def si_unit(kind: str) -> str:

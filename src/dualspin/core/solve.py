@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import closedform as ix
+from . import kernels
 from .charfn import Batch, characteristic, composite_loop, uses_matrix
 from .controller import PADE_ORDER, canonical_matrices
 from .plant import REPEATED, rotate_repeated, state_matrices
@@ -80,8 +81,42 @@ class ModeArrays:
         return self.name == "nutation"
 
 
-def closed_forms(b: Batch) -> list[ModeArrays]:
-    """Eqs. (12)-(25) for nutation (if any) and each flexible mode, vectorised over the batch."""
+def use_kernels(kernel: bool | None = None) -> bool:
+    """Whether the fused kernels (:mod:`dualspin.core.kernels`) compute the closed forms and the
+    ordinary points' Newton: ``kernel`` if given, else yes unless ``DUALSPIN_KERNELS=numpy``."""
+    return kernels.enabled() if kernel is None else bool(kernel)
+
+
+def closed_forms(b: Batch, kernel: bool | None = None) -> list[ModeArrays]:
+    """Eqs. (12)-(25) for nutation (if any) and each flexible mode, vectorised over the batch: one
+    fused loop over the points per mode (:func:`dualspin.core.kernels.closed_form_mode`), or with
+    ``kernel=False`` the numpy expressions below (the same values: bit for bit but for the last
+    bit of tau_published)."""
+    if not use_kernels(kernel):
+        return _closed_forms_numpy(b)
+    p = b.plant
+    pk = kernels.pack(b)
+    names = (["nutation"] if p.nutation else []) + [f"flex_modes.{i}" for i in range(len(p.delta2))]
+    modes = []
+    for k, name in enumerate(names):
+        o = kernels.closed_form_mode(pk, k)
+        zeta = np.zeros(b.n) if name == "nutation" else np.broadcast_to(p.zeta[k - p.nutation], (b.n,))
+        # no damper: tau_sink inf (only ever read through arithmetic: a read-only view), q nan (a column)
+        unc_net, tau_sink, q = o["uncoupled_net"], np.broadcast_to(np.inf, (b.n,)), np.full(b.n, np.nan)
+        if name == "nutation" and p.has_damper:
+            unc_net = uncoupled_nutation(b)
+            rate, q = ix.energy_sink(p.Ixx, p.Iyy, p.Izz, p.Ixz, p.h, p.damper_coupling, p.damper_omega2,
+                                     p.damper_rate, o["H"])
+            tau_sink = np.broadcast_to(ix.energy_sink_tau(rate), (b.n,))
+            q = np.broadcast_to(q, (b.n,))
+        modes.append(ModeArrays(name, o["coupling"], o["omega"], o["H"], o["s_o"], o["uncoupled"], o["seed"],
+                                o["M"], o["tau_published"], o["tau_corrected"], o["tau_extra"], zeta, unc_net,
+                                tau_sink, q))
+    return modes
+
+
+def _closed_forms_numpy(b: Batch) -> list[ModeArrays]:
+    """:func:`closed_forms` stage by stage in numpy (the reference of the kernel)."""
     p = b.plant
     modes = []
     specs = []
@@ -134,13 +169,15 @@ def uncoupled_nutation(b: Batch) -> np.ndarray:
     return lam[np.arange(b.n), k]
 
 
-def _start(b: Batch, m: ModeArrays, model: str, passive: bool) -> np.ndarray:
-    """Each point's root of mode ``m`` at eps = 0 in the model solved (continuation start)."""
+def _start(b: Batch, m: ModeArrays, model: str, passive: bool, idx=None) -> np.ndarray:
+    """Each point's root of mode ``m`` at eps = 0 in the model solved (continuation start); at the
+    points ``idx`` only if given."""
+    at = (lambda a: a) if idx is None else (lambda a: np.asarray(a)[idx])  # noqa: E731
     if not (passive and m.is_nutation):
-        return m.uncoupled
+        return at(m.uncoupled)
     if uses_matrix(b, model, passive):
-        return m.uncoupled_net
-    return m.uncoupled - np.broadcast_to(b.plant.sigma, (b.n,))
+        return at(m.uncoupled_net)
+    return at(m.uncoupled) - at(np.broadcast_to(b.plant.sigma, (b.n,)))
 
 
 # --- repeated modes ----------------------------------------------------------------------------
@@ -339,23 +376,62 @@ class RootArrays:
 
 def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
                 model="coupled", close=1e-3, force_fallback=False,
-                eigenvalues: np.ndarray | None = None) -> list[RootArrays]:
+                eigenvalues: np.ndarray | None = None, kernel: bool | None = None) -> list[RootArrays]:
     """Exact closed-loop root of every mode at every point (see the module docstring).
 
     ``passive``: with the passive damping of the plant (``sigma``); structural damping of the
     flexible modes is always part of the plant. ``close``: two modes' roots nearer than this
     (relative) send both to the fallback; ``force_fallback`` sends every point there (to check one
     path against the other). ``eigenvalues`` (N, n), all closed-loop roots of the same model: each
-    root's separation from the others and its mismatch to the nearest are reported.
+    root's separation from the others and its mismatch to the nearest are reported. ``kernel``:
+    Newton from the seeds and its checks in one fused loop over the points
+    (:func:`dualspin.core.kernels.newton_mode`; default, but for the polynomial-matrix plant of a
+    damper), or with ``False`` by the vectorised numpy :func:`newton` below; either way the
+    doubtful points go to the same fallback.
     """
-    modes = modes if modes is not None else closed_forms(b)
+    modes = modes if modes is not None else closed_forms(b, kernel)
+    fixed = [uncoupled_mask(m) for m in modes]
+    if use_kernels(kernel) and not uses_matrix(b, model, passive):
+        pk = kernels.pack(b)
+        out, flags = [], []
+        for k, m in enumerate(modes):
+            s, bad = kernels.newton_mode(pk, k, m.seed, m.uncoupled, m.coupling, passive, model,
+                                         force=force_fallback)
+            out.append(s)
+            flags.append(bad)
+        starts = _Lazy(lambda k, idx: _start(b, modes[k], model, passive, idx))
+        seeds = _Lazy(lambda k, idx: modes[k].seed[idx] + (starts[k][idx] - modes[k].uncoupled[idx]))
+    else:
+        out, flags, starts, seeds = _newton_numpy(b, modes, fixed, passive, model, force_fallback)
+    return _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues)
+
+
+class _Lazy:
+    """``lazy[k][idx]``: the start (or seed) of mode k at the points idx, computed there only."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def __getitem__(self, k):
+        return _LazyMode(self.f, k)
+
+
+class _LazyMode:
+    def __init__(self, f, k):
+        self.f, self.k = f, k
+
+    def __getitem__(self, idx):
+        return self.f(self.k, idx)
+
+
+def _newton_numpy(b, modes, fixed, passive, model, force_fallback):
+    """The ordinary points' Newton and its checks, vectorised in numpy (``exact_roots(kernel=False)``)."""
     starts = [_start(b, m, model, passive) for m in modes]
     # the closed-form seed moved by the passive dissipation's shift of the uncoupled root
     seeds = [m.seed + (st - m.uncoupled) for m, st in zip(modes, starts)]
     refs = [st if (m.is_nutation and uses_matrix(b, model, passive)) else m.uncoupled
             for m, st in zip(modes, starts)]
     out, flags = [], []
-    fixed = [uncoupled_mask(m) for m in modes]
     for m, seed, ref, fx in zip(modes, seeds, refs, fixed):
         s, conv = newton(b, seed, model, passive)
         with np.errstate(invalid="ignore"):
@@ -365,18 +441,24 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
         lost = s.imag < 0.25 * np.abs(ref.imag)
         out.append(np.where(fx, m.uncoupled, s))
         flags.append((~conv | jumped | lost | force_fallback) & ~fx)
+    return out, flags, starts, seeds
+
+
+def _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues):
+    """The rest of :func:`exact_roots`: modes on one root, the fallback of the doubtful points,
+    crossings, separations."""
     for i in range(len(out)):                     # two modes on nearly one root: both are suspect
         for j in range(i):
             same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
             flags[i] |= same & ~fixed[i]
             flags[j] |= same & ~fixed[j]
     final, methods = [], []
-    for m, seed, st, s, bad in zip(modes, seeds, starts, out, flags):
+    for k, (s, bad) in enumerate(zip(out, flags)):
         method = np.zeros(b.n, np.int8)
         idx = np.nonzero(bad)[0]
         if idx.size:
             s = s.copy()
-            s[idx], method[idx] = _fallback(b.take(idx), st[idx], seed[idx], model, passive)
+            s[idx], method[idx] = _fallback(b.take(idx), starts[k][idx], seeds[k][idx], model, passive)
         final.append(s)
         methods.append(method)
     # a Newton root that another mode's continuation has ended on belongs to that mode (near a
