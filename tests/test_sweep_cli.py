@@ -19,6 +19,7 @@ import io
 import itertools
 import json
 import math
+import re
 import os
 import subprocess
 import sys
@@ -294,7 +295,8 @@ IXZS = np.linspace(10, 40, 4) * SLUG_FT2          # kg m^2
 def sweep2d():
     rc, out, err = _main(*SWEEP_2D, "--json")
     assert rc == 0, err
-    assert err == ""
+    # nothing but progress lines (shown when the run is slow, e.g. the kernels' first compile)
+    assert all(re.fullmatch(r"sweep: +[\d.]+ % \(\d+/\d+, [\d.]+ s\)", ln) for ln in err.splitlines()), err
     return _strict_loads(out)
 
 
