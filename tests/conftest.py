@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import math
+import os
 
-import pytest
+# The compiled kernels run on OpenMP threads (numba's "omp" layer), which by default spin while they
+# wait. The suite runs several processes at once (xdist workers and the ``dualspin`` processes they
+# start), each with a thread per core: spinning threads then take the cores from the working ones
+# (two notch designs side by side took 13 s each instead of 4 s). Waiting threads sleep instead; set
+# before anything loads OpenMP, and inherited by the workers and every subprocess. Results are the same.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import pytest  # noqa: E402
 
 from dualspin import Controller, DualSpinVehicle, FlexMode, load_example
 
@@ -111,7 +119,6 @@ def pointing_vehicle(zeta=0.0, frequency=15.547, delta2=4.55) -> DualSpinVehicle
 # * Without xdist (``pytest tests/test_fuzz.py``) none of this applies: one process, collection order.
 
 import fcntl  # noqa: E402
-import os  # noqa: E402
 import tempfile  # noqa: E402
 
 _DURATIONS_KEY = "dualspin/durations"
