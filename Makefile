@@ -1,5 +1,6 @@
 # dualspin: the two commands of the README.
-#   make demo   create .venv, install dualspin, run `dualspin reproduce`
+#   make demo   create .venv, install dualspin, compile its numba code once (python -m dualspin.warm),
+#               run `dualspin reproduce`
 #   make test   install the test extras into .venv and run the whole suite (in parallel: pytest-xdist)
 #   make quick  the same without the tests marked slow (a developer's run; `make test` runs them all)
 #   make bench  run every benchmark and the baselines, writing benchmarks/results.json
@@ -24,6 +25,7 @@ install-docs: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[docs]'
 
 demo: install
+	$(BIN)/python -m dualspin.warm
 	$(BIN)/dualspin reproduce
 
 # -n: one worker per core (TEST_WORKERS=0 runs in this process); loadgroup keeps a module's tests on one

@@ -103,14 +103,17 @@ def main(argv=None):
     a = ap.parse_args(argv)
     sizes = [int(x) for x in (a.sizes or ([1e5, 1e6] if a.quick else [1e6, 1e7]))]
     d = load_example("paper_despin")
+    figures = {}
 
     import numba
     t = time.perf_counter()
     small = make_batch(d, points(kernels.COMPILED_MIN_POINTS))
     exact_roots(small, closed_forms(small))
     threads = numba.get_num_threads()
+    first = time.perf_counter() - t
     print(f"kernels: numba {numba.__version__}, {threads} threads ({numba.threading_layer()}); import, "
-          f"cache load and first call {time.perf_counter() - t:.2f} s (a compilation, first time only, ~20-60 s)")
+          f"cache load and first call {first:.2f} s (a compilation, first time only, ~20-60 s)")
+    figures["import, cache load and first call"] = (first, "s")
 
     for n in sizes:
         b = make_batch(d, points(n))
@@ -143,6 +146,10 @@ def main(argv=None):
                                        n_cf + n_ex, fl["closed_form"] + fl["exact_root"])):
             print(f"  {name:28s} {ns(t):12.1f} {ns(c):10.1f} {ns(t1):9.1f} {ns(tn):12.1f} {tn / t:8.1f}x "
                   f"{f:9d} {f / ns(t):8.2f}")
+            figures[f"{name}, N={n:.0e}"] = (ns(t), "ns/point")
+            figures[f"{name}, N={n:.0e}, numpy path"] = (ns(tn), "ns/point")
+        figures["flops per point, closed forms"] = (fl["closed_form"], "flops")
+        figures["flops per point, exact nutation root"] = (fl["exact_root"], "flops")
         print(f"  flops: closed form {fl['closed_form']}; exact root {fl['setup']} + {its:.2f} Newton "
               f"iterations x {fl['newton_iteration']} (counted from the formulas: + - * / sqrt one each)")
         print(f"  max relative difference to the numpy path (all {n:.0e} points): roots {rel(r.root, root_np):.1e}, "
@@ -158,6 +165,8 @@ def main(argv=None):
     eig = lam[np.arange(100), np.argmin(np.abs(lam - mine[:, None]), axis=1)]
     print(f"\n100 sample points: max relative difference to python-control (feedback + poles) {rel(mine, ref):.1e}, "
           f"to the closed-loop eigenvalues {rel(mine, eig):.1e}")
+    figures["max relative difference to python-control"] = (rel(mine, ref), "")
+    return figures
 
 
 if __name__ == "__main__":

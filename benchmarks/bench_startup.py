@@ -38,10 +38,13 @@ def run_once(cmd: list[str]) -> tuple[float, float]:
     return wall, cpu
 
 
-def main() -> None:
+def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10, help="timed runs of each command (default 10)")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="3 runs of each command")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.runs = 3
     ds = dualspin_command()
     commands = {
         "dualspin --version": ds + ["--version"],
@@ -65,6 +68,11 @@ def main() -> None:
     ref = statistics.median(w for w, _ in times['python -c "import control"'])
     for name in list(commands)[:2]:
         print(f"  {name}: {statistics.median(w for w, _ in times[name]) / ref:.2f} x import control (median wall)")
+    figures = {}
+    for name, t in times.items():
+        figures[f"{name}: wall median"] = (statistics.median(w for w, _ in t), "s")
+        figures[f"{name}: cpu median"] = (statistics.median(c for _, c in t), "s")
+    return figures
 
 
 if __name__ == "__main__":

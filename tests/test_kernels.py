@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -224,3 +225,14 @@ def test_flops_are_counted():
     f = kernels.flops_per_point(pk, iterations=3.0)
     assert 50 < f["closed_form"] < 200 and 200 < f["newton_iteration"] < 400
     assert f["exact_root"] == pytest.approx(f["setup"] + 3.0 * f["newton_iteration"], abs=1)
+
+
+def test_is_cached_reads_numbas_index(tmp_path):
+    """An empty numba cache says "not compiled" (the CLI then warns of the one-off compilation);
+    once the kernels are loaded it says "compiled"."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", "from dualspin.core import kernels; print(kernels.is_cached())"],
+                         env=env, capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "False"
+    kernels.warm()
+    assert kernels.is_cached()

@@ -295,8 +295,11 @@ IXZS = np.linspace(10, 40, 4) * SLUG_FT2          # kg m^2
 def sweep2d():
     rc, out, err = _main(*SWEEP_2D, "--json")
     assert rc == 0, err
-    # nothing but progress lines (shown when the run is slow, e.g. the kernels' first compile)
-    assert all(re.fullmatch(r"sweep: +[\d.]+ % \(\d+/\d+, [\d.]+ s\)", ln) for ln in err.splitlines()), err
+    # nothing but progress lines (shown when the run is slow) and, on a fresh install's first exact
+    # sweep, the note that the batch kernels are being compiled
+    assert all(re.fullmatch(r"sweep: +[\d.]+ % \(\d+/\d+, [\d.]+ s\)", ln)
+               or ln.startswith("dualspin: compiling the batch kernels (first run after installation only")
+               for ln in err.splitlines()), err
     return _strict_loads(out)
 
 

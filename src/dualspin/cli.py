@@ -111,6 +111,15 @@ def _check_outputs(args, *names) -> None:
             seen[real] = flags[name]
 
 
+def _note_kernel_compile(points: int) -> None:
+    """Say on stderr when this run compiles the batch kernels (the first sweep or Monte Carlo of
+    COMPILED_MIN_POINTS points or more after installation; ``make demo`` compiles them beforehand)."""
+    from .core import kernels
+    if points >= kernels.COMPILED_MIN_POINTS and kernels.enabled() and not kernels.is_cached():
+        print("dualspin: compiling the batch kernels (first run after installation only, about 30 s; "
+              "`make demo` does it at set-up)", file=sys.stderr)
+
+
 def cmd_sweep(args) -> int:
     import time
 
@@ -126,6 +135,7 @@ def cmd_sweep(args) -> int:
     d = load(args.config)
     axes = [sw.parse_vary(d, v) for v in args.vary]
     total = math.prod(a.n for a in axes)
+    _note_kernel_compile(total)
     keep = args.json or args.plot or (total <= 60 and not args.csv and not args.out)
     if keep and total > MAX_IN_MEMORY:
         raise DualSpinError(f"{total} points are too many for --json/--plot/the terminal table "
@@ -235,6 +245,7 @@ def cmd_montecarlo(args) -> int:
     d = load(args.config)
     disps = [mc.parse_disperse(d, x) for x in args.disperse]
     _check_outputs(args, "csv")       # every output, before any computation
+    _note_kernel_compile(args.samples)
     if args.out:
         from .output import check_parquet_target
         real = check_parquet_target(args.out, "--out")
@@ -504,6 +515,16 @@ def cmd_notch(args) -> int:
                          "--band", args.json)
 
 
+def _nutation_rate(args) -> float:
+    """``--nutation-rate`` (rad/s; units accepted), default DEFAULT_NUTATION_RATE."""
+    from .analysis import DEFAULT_NUTATION_RATE
+    from .units import cli_quantity
+
+    if getattr(args, "nutation_rate", None) is None:
+        return DEFAULT_NUTATION_RATE
+    return cli_quantity(args.nutation_rate, "--nutation-rate", "angular_rate")
+
+
 def cmd_analyze(args) -> int:
     from .output import dumps
     from .analysis import analyze
@@ -511,7 +532,7 @@ def cmd_analyze(args) -> int:
     from .textout import analysis_text
 
     d = load(args.config)
-    a = analyze(d.vehicle, d.controller, d.name)
+    a = analyze(d.vehicle, d.controller, d.name, motor=d.motor, nutation_rate=_nutation_rate(args))
     print(dumps(a.to_dict()) if args.json else analysis_text(a, _display(args, d)))
     return 0
 
@@ -569,6 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("config", metavar="CONFIG",
                    help="TOML configuration (or a packaged example name, e.g. paper_despin)")
     a.add_argument("--json", action="store_true", help="print the JSON object (docs/reference.md)")
+    a.add_argument("--nutation-rate", metavar="RATE", help="initial transverse rate of the motor saturation "
+                   "check with a [motor] table (default 0.005 rad/s, as simulate)")
     _units_arg(a)
     a.set_defaults(func=cmd_analyze)
 

@@ -607,6 +607,32 @@ def _signatures(t):
             "newton_kernel": t.void(i, i, b, b, i, t.float64, i, t.float64, b, b, *batch, c1, c1, f1, oc, ob)}
 
 
+def is_cached() -> bool:
+    """Whether numba's cache holds both compiled kernels for this source (else the first batch of
+    :data:`COMPILED_MIN_POINTS` points or more in a process compiles them, once after installation:
+    20-30 s on 2 cores, then 0.3-0.5 s to load). True once they are loaded in this process. Reads
+    numba's own cache index through lazy dispatchers of the same functions (nothing is compiled)."""
+    if _JIT is not None:
+        return True
+    import numba
+    try:
+        for name in _KERNELS:
+            f = globals()[name]
+            fn = types.FunctionType(f.__code__, dict(globals()), name, f.__defaults__)
+            fn.__qualname__, fn.__module__ = f.__qualname__, f.__module__
+            if not numba.njit(cache=True)(fn)._cache._cache_file._load_index():
+                return False
+        return True
+    except Exception:        # a numba whose cache layout differs: say it is not cached
+        return False
+
+
+def warm() -> None:
+    """Compile (or load) the kernels now: ``make demo`` calls it after installation, so that the
+    first sweep of a user does not wait for the compilation."""
+    _compile()
+
+
 def enabled() -> bool:
     """The kernels compute the closed forms and the ordinary points' Newton unless the environment
     variable ``DUALSPIN_KERNELS`` is ``numpy`` (the stage-by-stage numpy path)."""

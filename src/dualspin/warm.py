@@ -1,0 +1,37 @@
+"""Compile numba's code once, at set-up: ``python -m dualspin.warm`` (``make demo`` runs it).
+
+Two pieces of dualspin are compiled by numba on their first use after installation and then loaded
+from numba's cache: the batch kernels of sweeps and Monte Carlo (:mod:`dualspin.core.kernels`,
+about 30 s on 2 cores) and the nonlinear simulation (:mod:`dualspin.core.nonlinear`, about 3 s).
+Running this module after installing compiles both, so that no user command waits for them. It
+prints what it did and how long each took.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def main() -> None:
+    from .core import kernels, nonlinear
+
+    for name, cached, run in (("batch kernels", kernels.is_cached, kernels.warm),
+                              ("nonlinear model", nonlinear.is_cached, _simulate_once)):
+        if cached():
+            print(f"dualspin: {name}: already compiled")
+            continue
+        t = time.perf_counter()
+        run()
+        print(f"dualspin: {name}: compiled in {time.perf_counter() - t:.1f} s")
+
+
+def _simulate_once() -> None:
+    """A one-second nonlinear run of the paper's example 1 (compiles the integrator)."""
+    from . import load_example
+    from .simulate import SimOptions, simulate
+
+    simulate(load_example("paper_despin"), SimOptions(model="nonlinear", duration=1.0))
+
+
+if __name__ == "__main__":
+    main()
