@@ -13,7 +13,16 @@ its step count hardly changes with the tolerance. ``main`` returns the figures (
 First, the first run on a fresh install: whole ``dualspin simulate paper_despin --model nonlinear
 --duration 900`` processes with an empty ``NUMBA_CACHE_DIR`` (numba compiles the integrator and
 caches it), then again with that cache (it loads it), wall and CPU (median of 3, each with a new
-cache directory); their difference is the compilation.
+cache directory); their difference is the compilation. Then the cold compile of each compiled entry
+point alone (CPU seconds, a fresh interpreter and an empty cache each): the single-run integrator
+(what example 1 needs), its specialisation for a vehicle with a rotor damper, and the batch
+integrator (given the single-run one).
+
+Last, the batch integrator (``core.nonlinear.integrate_batch``, prange over the runs on every core):
+256 runs of example 1 for 900 s with the inertias, Ixz^P, the spin rate and the initial nutation
+dispersed, at rtol 1e-10 and 1e-8 (atol = rtol * 1e-3), on simulate's output grid (24 samples per
+nutation period), keeping the three body rates: wall per run, core-milliseconds per run, and the
+speed-up over one ``integrate`` call per run (the same runs, one after another on one core).
 """
 
 from __future__ import annotations
@@ -54,6 +63,92 @@ el = time.perf_counter() - t0
 fit = fit_mode(sol.t, sol.y[L.omega], ref.roots["nutation"].imag, ref.others("nutation"), 54.0, noise=0.01 * rtol)
 print(json.dumps({"seconds": el, "nfev": int(sol.nfev), "tau": fit.tau}))
 """
+
+
+BATCH_N = 256
+
+# one cold compile in a fresh interpreter on an empty cache: argv[1] = single | rotor | batch
+COMPILE = r"""
+import json, sys, time
+import numpy as np
+from dualspin.core import nonlinear as nl
+what = sys.argv[1]
+D = [[nl.ROTOR, 1.0, 0.8, 0.0, 0.0, 0.0, 0.0, 1.0, 9.0, 1.0]] if what == "rotor" else None
+P = nl.pack(np.diag([1400.0, 1400.0, 150.0]), 900.0, [], [], [], np.zeros((1, 1)), [1.0], 0.0, 1.0, dampers=D)
+y0 = np.zeros(P.layout.size); y0[0] = 1.0; y0[4] = 0.005; y0[7] = 5.0
+t = np.array([0.0, 0.1])
+if what == "batch":
+    nl.integrate(y0, t, P, 1e-8, 1e-11, 0.01, 1000)         # the single-run entry first (not timed)
+cpu = time.process_time()
+if what == "batch":
+    nl.integrate_batch(y0[None, :], t, [P], 1e-8, 1e-11, 0.01, 1000)
+else:
+    nl.integrate(y0, t, P, 1e-8, 1e-11, 0.01, 1000)
+print(json.dumps({"cpu_s": time.process_time() - cpu}))
+"""
+
+
+def cold_compile(what, repeats=3):
+    """Median CPU seconds of compiling one entry point (``COMPILE``) on an empty numba cache."""
+    times = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as d:
+            out = subprocess.run([sys.executable, "-c", COMPILE, what], capture_output=True, text=True, check=True,
+                                 env=dict(os.environ, NUMBA_CACHE_DIR=d))
+            times.append(json.loads(out.stdout)["cpu_s"])
+    return statistics.median(times)
+
+
+def batch_runs(n, seed=1):
+    """n dispersed copies of example 1 (core parameters and initial states) and the output grid of
+    simulate (900 s, 24 samples per nominal nutation period)."""
+    import math
+
+    import numpy as np
+
+    from dualspin.core import nonlinear as nl
+    from dualspin.core.solve import controller_matrices
+    from dualspin.params import one_point
+
+    d = load_example("paper_despin")
+    v = d.vehicle
+    Ac, Cc, Dc = (x[0] for x in controller_matrices(one_point(v, d.controller)))
+    rng = np.random.default_rng(seed)
+    J0 = np.array(v.inertia_matrix(rigid=True))
+    params, Y0 = [], []
+    for _ in range(n):
+        J = J0 * rng.uniform(0.98, 1.02, (3, 3))
+        J = 0.5 * (J + J.T)
+        J[0, 2] = J[2, 0] = J0[0, 2] * rng.uniform(0.8, 1.2)
+        P = nl.pack(J, v.Izz_rotor, [], [], [], Ac, Cc, float(Dc), 1.0)
+        y0 = np.zeros(P.layout.size)
+        y0[P.layout.quaternion] = 1.0
+        y0[P.layout.omega] = rng.uniform(0.002, 0.01)
+        y0[P.layout.rotor_rate] = v.spin_rate * rng.uniform(0.95, 1.05)
+        params.append(P)
+        Y0.append(y0)
+    period = 2 * math.pi / (v.Izz_rotor * v.spin_rate / math.sqrt(v.Ixx * v.Iyy))
+    t = np.linspace(0.0, 900.0, int(math.ceil(900.0 / period * 24)) + 1)
+    return params, np.array(Y0), t
+
+
+def batch_cost(rtol, n=BATCH_N, sequential=32):
+    """integrate_batch of ``n`` dispersed runs: (wall per run, CPU per run, speed-up over one
+    integrate call per run (``sequential`` of them, one core), all ok, mean steps per run)."""
+    from dualspin.core import nonlinear as nl
+
+    params, Y0, t = batch_runs(n)
+    args = (rtol, rtol * 1e-3, (t[1] - t[0]) / 4, 10**7)
+    omega = list(range(params[0].layout.omega, params[0].layout.omega + 3))
+    nl.integrate_batch(Y0[:2], t[:3], params[:2], *args, signals=omega)          # warm (compile, cache)
+    wall, cpu = time.perf_counter(), time.process_time()
+    Y, steps, ok = nl.integrate_batch(Y0, t, params, *args, signals=omega)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    one = time.perf_counter()
+    for i in range(sequential):
+        nl.integrate(Y0[i], t, params[i], *args)
+    one = (time.perf_counter() - one) / sequential
+    return wall / n, cpu / n, one / (wall / n), bool(ok.all()), float(steps.mean())
 
 
 def run(rtol):
@@ -136,6 +231,20 @@ def main():
                                                                        "better": "none"}
         figures[f"solve_ivp + Python rhs rtol {rtol:.0e}: ratio to compiled default"] = (
             b["seconds"] / t_default, "x")
+    labels = {"single": "single-run integrator", "rotor": "single-run integrator, rotor-damper specialisation",
+              "batch": "batch integrator"}
+    for what, label in labels.items():
+        c = cold_compile(what)
+        print(f"cold compile, {label} (empty numba cache): {c:.2f} s CPU")
+        figures[f"cold compile {what}: cpu"] = (c, "s")
+    for rtol in (1e-10, 1e-8):
+        wall, cpu, speedup, ok, steps = batch_cost(rtol)
+        print(f"integrate_batch, example 1, 900 s, N = {BATCH_N}, rtol {rtol:.0e}: {1e3 * wall:.2f} ms per run "
+              f"(wall, {os.cpu_count()} cores), {1e3 * cpu:.2f} core-ms per run, {steps:.0f} steps per run, "
+              f"{speedup:.1f}x one integrate per run{'' if ok else ' (SOME RUNS FAILED)'}")
+        figures[f"integrate_batch rtol {rtol:.0e}: wall per run"] = (1e3 * wall, "ms")
+        figures[f"integrate_batch rtol {rtol:.0e}: cpu per run"] = (1e3 * cpu, "ms")
+        figures[f"integrate_batch rtol {rtol:.0e}: speed-up over integrate per run"] = (speedup, "x")
     return figures
 
 

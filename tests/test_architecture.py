@@ -13,13 +13,13 @@ ROOT = Path(dualspin.__file__).parent
 # bottom to top; a module may import its own layer and the ones below (README, "Architecture")
 LAYERS = {
     "core": ["core"],
-    "models": ["errors", "vehicle", "compensators", "plant", "margins"],
+    "models": ["errors", "vehicle", "compensators", "plant", "margins", "hardware"],
     "io": ["units", "display", "config", "csvformat", "output"],
     "params": ["params"],
     "results": ["results"],
     "studies": ["analysis", "sampled", "frequency", "sweep", "montecarlo", "simulate", "design", "paper",
-                "review", "parallel", "distributed"],
-    "ui": ["cli", "textout", "report", "plots", "progress", "__init__"],
+                "review", "parallel", "distributed", "scenario", "tdmc"],
+    "ui": ["cli", "textout", "report", "plots", "progress", "warm", "__init__"],
 }
 RANK = {name: i for i, (layer, mods) in enumerate(LAYERS.items()) for name in mods}
 

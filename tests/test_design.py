@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -120,8 +121,9 @@ def test_infeasible_constraints_report_the_best_found(detuned, tmp_path):
              "--constraint", "crossover>=3rad/s", "--maxiter", "15", "-o", str(out))
     assert p.returncode == 2
     assert "after" in p.stdout                             # the best found is printed
-    err = p.stderr.strip().splitlines()
-    assert len(err) == 1 and "phase_margin" in err[0] or "crossover" in err[0]
+    # the one error line, after any progress lines (shown when the search is slow, e.g. under load)
+    err = [ln for ln in p.stderr.strip().splitlines() if not re.match(r"tune \(.*\): +[\d.]+ % \(", ln)]
+    assert len(err) == 1 and ("phase_margin" in err[0] or "crossover" in err[0]), p.stderr
     assert not out.exists()
 
 

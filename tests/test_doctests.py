@@ -10,7 +10,8 @@ import pytest
 
 import dualspin
 
-MODULES = ["dualspin", "dualspin.analysis", "dualspin.config", "dualspin.compensators", "dualspin.results"]
+MODULES = ["dualspin", "dualspin.analysis", "dualspin.config", "dualspin.compensators", "dualspin.results",
+           "dualspin.hardware", "dualspin.vehicle", "dualspin.tdmc", "dualspin.core.attitude"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -39,7 +39,8 @@ _EXPORTS = {
                          "tau_high_gain", "tau_low_gain", "tau_net", "tau_published"),
     ".paper": ("reproduce",),
     ".plant": ("eq6_tf", "eq7_tf", "eq8_tf", "eq24_tf", "plant_tf", "state_space"),
-    ".vehicle": ("DualSpinVehicle", "FlexMode", "PassiveDamping"),
+    ".vehicle": ("Damper", "DualSpinVehicle", "FlexMode", "PassiveDamping"),
+    ".hardware": ("Acquisition", "Motor", "Sensor"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 
@@ -75,7 +76,8 @@ if TYPE_CHECKING:  # pragma: no cover - for static tools; the same names, import
     )
     from .paper import reproduce
     from .plant import eq6_tf, eq7_tf, eq8_tf, eq24_tf, plant_tf, state_space
-    from .vehicle import DualSpinVehicle, FlexMode, PassiveDamping
+    from .vehicle import Damper, DualSpinVehicle, FlexMode, PassiveDamping
+    from .hardware import Acquisition, Motor, Sensor
 
 
 def __getattr__(name: str):
@@ -109,6 +111,7 @@ __all__ = [
     "reproduce",
     "eq6_tf", "eq7_tf", "eq8_tf", "eq24_tf", "plant_tf", "state_space",
     "closed_loop_eigenvalues", "mode_roots",
-    "DualSpinVehicle", "FlexMode", "PassiveDamping",
+    "Damper", "DualSpinVehicle", "FlexMode", "PassiveDamping",
+    "Acquisition", "Motor", "Sensor",
     "__version__",
 ]

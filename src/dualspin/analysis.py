@@ -31,7 +31,9 @@ MODELS = {
     "tau_closed_form_s": "closed form, corrected first order, H from the Eq. 24 product plant",
     "tau_exact_s": "exact root, coupled state-space plant (Eqs. 1-4 + hybrid-coordinate modes); nutation: the "
                    "despin loop alone; a flexible mode: with its structural damping",
-    "tau_net_exact_s": "exact root of the same plant with passive damping and structural damping (net)",
+    "tau_net_exact_s": "exact root of the same plant with passive damping, dampers and structural damping (net); "
+                       "with a rotor damper the nutation's is the Floquet exponent of the periodic linear model "
+                       "(net_root_method 'floquet', floquet.period_s)",
     "tau_net_closed_form_s": "corrected closed form combined with passive / structural damping by Eqs. 20-21",
     "tau_exact_eq24_s": "exact root, the paper's Eq. 24 product-of-dipoles plant",
     "stable": "net: the exact root with every damping source in the left half plane",
@@ -45,6 +47,98 @@ MODELS = {
 }
 
 GAIN_STEP = 1e-3       # relative gain change for the slope of the exact root locus
+DEFAULT_NUTATION_RATE = 0.005      # rad/s: the stated initial transverse rate (simulate, analyze, montecarlo)
+
+
+def loop_torque_demand(G, Izz_payload: float, Ixz_payload: float, nutation_rate, frequency: float):
+    """Torque amplitude |T_z| the linear loop demands of the motor against a nutation of transverse
+    rate amplitude ``nutation_rate`` (N m): the one home of this number.
+
+    Eq. (3) with T_z = -G(s) theta_z and the rigid payload spin axis gives, for the nutation phasor
+    omega_x at s = j w (Eq. 12, w the nutation frequency),
+
+        omega_z = Ixz omega_x / (Izz^P (1 + H(s))),   H = G / (Izz^P s^2)
+
+    (step 1 of :func:`dualspin.core.closedform.energy_sink`), theta_z = omega_z / s and so
+
+        |T_z| = |G(j w)| Ixz^P |omega_x| / (Izz^P w |1 + H(j w)|).
+
+    Flexible modes and dampers are left out (at the nutation frequency their dipoles are near 1).
+
+    Parameters
+    ----------
+    G : callable
+        The controller's frequency response G(s) (N m/rad), e.g. a :class:`~dualspin.compensators.Controller`.
+    Izz_payload, Ixz_payload : float
+        Payload spin-axis inertia and product of inertia (kg m^2).
+    nutation_rate : float or array_like
+        Transverse rate amplitude |omega_x| (rad/s).
+    frequency : float
+        Nutation frequency w (rad/s): the imaginary part of the exact closed-loop nutation root.
+
+    Returns
+    -------
+    float or ndarray
+        The demanded torque amplitude (N m).
+    """
+    s = 1j * float(frequency)
+    g = complex(G(s))
+    H = g / (Izz_payload * s * s)
+    return abs(g) * abs(Ixz_payload) * np.abs(nutation_rate) / (Izz_payload * abs(frequency) * abs(1.0 + H))
+
+
+@dataclass(frozen=True)
+class MotorCheck:
+    """Whether the loop saturates the despin motor for a stated initial nutation (``analyze --json``'s
+    ``motor``).
+
+    Attributes
+    ----------
+    torque_limit : float
+        ``motor.torque_limit`` (N m; inf without a limit).
+    demand : float or None
+        :func:`loop_torque_demand` at ``nutation_rate`` (None for a single-axis body: no nutation).
+    nutation_rate : float
+        The stated transverse rate amplitude (rad/s).
+    frequency : float or None
+        The nutation frequency at which the demand is evaluated (rad/s).
+    """
+
+    torque_limit: float
+    demand: float | None
+    nutation_rate: float
+    frequency: float | None
+
+    @property
+    def saturates(self) -> bool | None:
+        """demand > torque_limit (None without nutation)."""
+        return None if self.demand is None else bool(self.demand > self.torque_limit)
+
+    @property
+    def ratio(self) -> float | None:
+        """demand / torque_limit (the describing-function argument's inverse; None without nutation)."""
+        return None if self.demand is None else self.demand / self.torque_limit
+
+    def to_dict(self) -> dict:
+        return {"torque_limit_n_m": self.torque_limit if math.isfinite(self.torque_limit) else None,
+                "demand_n_m": self.demand, "nutation_rate_rad_s": self.nutation_rate,
+                "frequency_rad_s": self.frequency, "saturates": self.saturates,
+                "method": "|T| = |G(jw)| Ixz |omega_x| / (Izz w |1 + H(jw)|) at the exact nutation frequency "
+                          "(Eq. 3, rigid spin axis); while saturated the decay is from simulation "
+                          "(dualspin simulate), not the linear theory"}
+
+
+def motor_check(vehicle: DualSpinVehicle, controller, motor, nutation_rate: float = DEFAULT_NUTATION_RATE,
+                frequency: float | None = None) -> MotorCheck:
+    """The :class:`MotorCheck` of ``motor`` (a :class:`~dualspin.hardware.Motor`) for the design, the
+    demand from :func:`loop_torque_demand` at ``frequency`` (the exact nutation frequency; default the
+    open-loop root |s_o| of Eq. 12)."""
+    if not vehicle.has_nutation:
+        return MotorCheck(motor.torque_limit, None, float(nutation_rate), None)
+    w = abs(vehicle.s_o) if frequency is None else float(frequency)
+    c = as_controller(controller)
+    return MotorCheck(motor.torque_limit, float(loop_torque_demand(c, vehicle.Izz_payload, vehicle.Ixz_payload,
+                                                                   nutation_rate, w)), float(nutation_rate), w)
 
 
 @dataclass(frozen=True)
@@ -465,6 +559,7 @@ class Analysis:
     name: str = ""
     sampled: dict | None = field(default=None, repr=False)   # z-domain results of a digital controller
     columns: dict = field(default_factory=dict, repr=False)   # the one-point results table
+    motor: MotorCheck | None = field(default=None, repr=False)  # the saturation check of a [motor]
 
     @property
     def modes(self) -> list[ModeResult]:
@@ -478,6 +573,7 @@ class Analysis:
             "loop": self.loop.to_dict(),
             "sampled": self.sampled,
             "models": MODELS,
+            "motor": self.motor.to_dict() if self.motor is not None else None,
         }
 
     def __repr__(self) -> str:
@@ -572,6 +668,32 @@ def _repeated(cols: dict, names: list[str], name: str, roots) -> dict | None:
             "net_roots": [{"re": by_name[n].real, "im": by_name[n].imag} for n in members]}
 
 
+def _nutation_dampers(d: dict, v: DualSpinVehicle, fl: dict) -> None:
+    """The nutation row's passive-damping, energy-sink and Floquet objects (``analyze --json``), read
+    from its columns (:mod:`dualspin.results`)."""
+    d["passive"] = None if v.passive is None else {
+        **{f"{k}_s": getattr(v.passive, k) for k in ("time_constant", "payload_time_constant", "rotor_time_constant")},
+        "rate_per_s": v.passive.rate}
+    d["energy_sink"] = None if not v.dampers else {
+        "tau_s": d["energy_sink_tau_s"], "stabilizing": bool(d["energy_sink_tau_s"] > 0),
+        "coupling": d["energy_sink_coupling"],
+        "per_body": {"payload": d["energy_sink_payload_rate_per_s"], "rotor": d["energy_sink_rotor_rate_per_s"]},
+        "exact_rate_per_s": d["energy_sink_exact_rate_per_s"],
+        "first_order_error": d["energy_sink_first_order_error"],
+        "method": "energy sink (Likins 1967): each damper's dissipation, driven by the undamped nutation as seen in "
+                  "its body (lambda_P on the payload, lambda_P -+ spin on the rotor), weighted by lambda_P/lambda_body, "
+                  "over the nutation energy (core.closedform.energy_sink_terms); valid for coupling << 1; "
+                  "first_order_error: its loop-open value against the dampers' exact loop-open contribution"}
+    fr = fl.get("net")
+    d["net_root_method"] = "floquet" if fr is not None else "eigenvalue"
+    d["floquet"] = None if fr is None else {
+        "period_s": d["floquet_period_s"], "magnus_steps": int(fr.steps), "error_per_s": d["floquet_error_per_s"],
+        "continuation_clear": bool(fr.ok[0]), "max_multiplier": float(fr.max_multiplier[0]),
+        "method": "Floquet exponent of the periodic linear model (rotor damper): monodromy over one relative "
+                  "revolution by fourth-order Magnus steps, continued from the time-invariant root in the rotor "
+                  "dampers' coupling (core.floquet)"}
+
+
 def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
     """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain (central difference
     on the one solver, the loop gain scaled by 1 -+ ``step``)."""
@@ -584,7 +706,8 @@ def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
     return [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]
 
 
-def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
+def analyze(vehicle: DualSpinVehicle, controller, name: str = "", *, motor=None,
+            nutation_rate: float = DEFAULT_NUTATION_RATE) -> Analysis:
     """Closed forms, exact roots and verdicts for nutation and every flexible mode, and the loop margins.
 
     Parameters
@@ -597,6 +720,11 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
         controller at that sample time, as a continuous G(s) with ``controller.sample_time``.
     name : str
         A label carried into the result.
+    motor : Motor, optional
+        The despin motor (:class:`dualspin.hardware.Motor`, ``[motor]``): ``motor`` of the result
+        says whether the loop saturates it (:class:`MotorCheck`).
+    nutation_rate : float
+        The stated initial transverse rate amplitude of that check (rad/s).
 
     Returns
     -------
@@ -637,11 +765,13 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
     b = one_point(v, c)
     eig_loop = solve.closed_loop_eigenvalues(b, passive=False)
     eig = solve.closed_loop_eigenvalues(b, passive=True) if b.has_passive else eig_loop
-    cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=(eig_loop, eig))
+    fl: dict = {}
+    cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=(eig_loop, eig), floquet=fl)
     slopes = gain_slopes(b)
     names = [r.name for r in loop]
     passive = " and ".join(x for x, on in (("passive damping", v.passive is not None),
-                                           ("damper", v.damper is not None)) if on) or "passive damping"
+                                           ("dampers" if len(v.dampers) > 1 else "damper", bool(v.dampers)))
+                           if on) or "passive damping"
     results = []
     for k, nm in enumerate(names):
         d = row(cols, nm)
@@ -653,11 +783,7 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
             if v.passive is None:
                 d["tau_passive_s"] = None
                 d["gyrostat_condition_met"] = None
-            d["energy_sink"] = None if v.damper is None else {
-                "tau_s": d["energy_sink_tau_s"], "stabilizing": bool(d["energy_sink_tau_s"] > 0),
-                "coupling": d["energy_sink_coupling"],
-                "method": "energy sink (dissipation of the payload damper driven by the undamped nutation at "
-                          "|s_o|, over the nutation energy; core.closedform.energy_sink); valid for coupling << 1"}
+            _nutation_dampers(d, v, fl)
         cf = ClosedForm(d["r" if is_nut else "rho"], d["frequency_rad_s"] if is_nut else 2 * math.pi * d["frequency_hz"],
                         d["root_frequency_rad_s"], complex(d["gain"] * np.exp(1j * math.radians(d["phase_deg"]))),
                         d["tau_published_s"] if is_nut else d["tau_dcs_published_s"],
@@ -673,12 +799,16 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "") -> Analysis:
         results.append((NutationResult if is_nut else FlexModeResult)(nm, d, vd, cf, lr, nr))
     nut = results[0] if v.has_nutation else None
     flex = results[1:] if v.has_nutation else results
-    lp = LoopResult(eig[0], rigid_loop_margins(v.Izz_payload, c))
+    # with a rotor damper every root of the periodic closed loop is a Floquet exponent (principal branch)
+    lp = LoopResult(fl["net"].exponents[0] if "net" in fl else eig[0], rigid_loop_margins(v.Izz_payload, c))
     sampled = None
     if c.sampling is not None:
         from .sampled import analyze_sampled
         sampled = analyze_sampled(v, c, [(r.tau_exact, r.tau_net_exact) for r in results])
-    return Analysis(v, c, nut, flex, lp, name, sampled, cols)
+    mc = None
+    if motor is not None:
+        mc = motor_check(v, c, motor, nutation_rate, nut.net.root.imag if nut is not None else None)
+    return Analysis(v, c, nut, flex, lp, name, sampled, cols, mc)
 
 
 def closed_loop_eigenvalues(vehicle: DualSpinVehicle, controller, passive: bool = True) -> np.ndarray:
@@ -693,12 +823,13 @@ def closed_loop_eigenvalues(vehicle: DualSpinVehicle, controller, passive: bool 
     vehicle : DualSpinVehicle
     controller : Controller or control.LTI
     passive : bool
-        Include passive damping (and a damper); without it, the loop-only roots.
+        Include passive damping (and the payload dampers); without it, the loop-only roots.
 
     Returns
     -------
     numpy.ndarray
-        Complex roots [1/s], every one of the coupled closed loop.
+        Complex roots [1/s], every one of the coupled closed loop (time-invariant: rotor dampers
+        make it periodic, and ``analyze(...).loop.eigenvalues`` then holds its Floquet exponents).
 
     Raises
     ------

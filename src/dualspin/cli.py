@@ -243,9 +243,23 @@ def cmd_montecarlo(args) -> int:
     from .progress import Progress
 
     d = load(args.config)
-    disps = [mc.parse_disperse(d, x) for x in args.disperse]
+    td = _td_options(args, d)        # --simulate: the time-domain Monte Carlo (dualspin.tdmc)
+    if td is not None:
+        from . import tdmc
+        disps = [tdmc.parse_disperse(d, x) for x in args.disperse]
+        reqs = [tdmc.parse_requirement(x) for x in args.require or ()]
+    else:
+        disps = [mc.parse_disperse(d, x) for x in args.disperse]
+    if args.chunk is None:
+        from .parallel import CHUNK
+        args.chunk = tdmc.TD_CHUNK if td is not None else CHUNK
     _check_outputs(args, "csv")       # every output, before any computation
     _note_kernel_compile(args.samples)
+    if td is not None and td.model == "nonlinear":
+        from .core import nonlinear
+        if not nonlinear.is_cached(batch=True):
+            print("dualspin: compiling the batch nonlinear model (first run after installation only, a few seconds)",
+                  file=sys.stderr)
     if args.out:
         from .output import check_parquet_target
         real = check_parquet_target(args.out, "--out")
@@ -263,6 +277,8 @@ def cmd_montecarlo(args) -> int:
             run_info = {"samples": args.samples, "seed": args.seed, "chunk": args.chunk,
                         "exact": not args.closed_form, "dispersions": [x.to_dict() for x in disps],
                         "row_order": "sample index (the index of worst)"}
+            if td is not None:
+                run_info["simulate"] = td.to_dict()
             sinks.append(ParquetSink(args.out, "--out", fields=lambda k: column_metadata(k, D),
                                      metadata=dataset_metadata("montecarlo", d, args.config, [x.key for x in disps],
                                                                __version__, montecarlo=run_info)))
@@ -272,8 +288,12 @@ def cmd_montecarlo(args) -> int:
                 sink.write(values, cols)
 
         with _client(args) as client, Progress(args.samples, "montecarlo") as prog:
-            r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
-                       workers=args.workers, client=client, progress=prog, sink=stream if sinks else None)
+            if td is not None:
+                r = tdmc.run(d, disps, args.samples, args.seed, td, reqs, chunk=args.chunk, workers=args.workers,
+                             client=client, progress=prog, sink=stream if sinks else None)
+            else:
+                r = mc.run(d, disps, args.samples, args.seed, exact=not args.closed_form, chunk=args.chunk,
+                           workers=args.workers, client=client, progress=prog, sink=stream if sinks else None)
         commit_all(sinks)   # all or none
     except BaseException:
         abort_all(sinks)
@@ -282,6 +302,8 @@ def cmd_montecarlo(args) -> int:
         print(dumps(r.to_dict()))
         return 0
     out = r.to_dict()
+    if td is not None:
+        return _print_td_montecarlo(args, d, disps, out)
     print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, "
           f"{'exact roots' if out['exact'] else 'closed form'}")
     D = _display(args, d, disps)
@@ -306,6 +328,85 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
+def _td_options(args, d):
+    """``--simulate``'s :class:`dualspin.tdmc.TDOptions` (None without it); the options that need it
+    refused without it."""
+    if not args.simulate:
+        for flag, given in (("--require", args.require), ("--duration", args.duration),
+                            ("--settle-cone", args.settle_cone), ("--rtol", args.rtol), ("--atol", args.atol),
+                            ("--samples-per-period", args.samples_per_period)):
+            if given is not None:
+                raise DualSpinError(f"{flag} needs --simulate linear|nonlinear (the time-domain Monte Carlo)", flag)
+        return None
+    if args.closed_form:
+        raise DualSpinError("--closed-form does not apply to --simulate (each sample's exact root is "
+                            "the linear prediction beside its simulation)", "--closed-form")
+    from . import tdmc
+    from .units import cli_quantity
+
+    kw = {"model": args.simulate}
+    if args.duration is not None:
+        kw["duration"] = cli_quantity(args.duration, "--duration", "time")
+    for name in ("rtol", "atol", "samples_per_period"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    if args.settle_cone is not None:
+        kw["settle_cone_deg"] = math.degrees(cli_quantity(args.settle_cone if any(c.isalpha() for c in args.settle_cone)
+                                                          else f"{args.settle_cone} deg", "--settle-cone", "angle"))
+    opt = tdmc.TDOptions(**kw)
+    opt.validate()
+    return opt
+
+
+def _print_td_montecarlo(args, d, disps, out) -> int:
+    """The text summary of a time-domain Monte Carlo (``montecarlo --simulate``), every value with its unit."""
+    D = _display(args, d, disps)
+    sim = out["simulate"]
+    how = (f"rtol {sim['rtol']:g}, " if sim["model"] == "nonlinear" else "exact matrix exponential, ")
+    print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, {sim['model']} simulation of "
+          f"{sim['duration_s']:g} s each ({how}{sim['samples_per_period']} samples per period)")
+    for disp in out["dispersions"]:
+        key = disp["key"]
+        print("  " + ", ".join(f"{k} {D.text(key, v, '{:.6g}')}" if isinstance(v, float) else f"{v}"
+                               for k, v in disp.items()))
+    for k, p in out["p_unstable"].items():
+        print(f"  P(unstable) {k} (linear analysis): {p:.4%}")
+    med = out["median_tau_relative_difference"]
+    print(f"  median fitted tau {D.text('tau_fit_s', out['median_tau_fit_s'], '{:.6g}')} against the median exact "
+          f"net root's {D.text('nutation.tau_net_exact_s', out['median_tau_net_exact_s'], '{:.6g}')}"
+          + (f" (relative difference {med:+.2e})" if med is not None else ""))
+    from .tdmc import METRICS, PREDICTION
+    pct = out["percentiles"]
+    # the net root is the loop-only one without passive damping or dampers: print it once
+    same = pct.get("nutation.tau_net_exact_s") == pct.get("nutation.tau_exact_s")
+    pred = PREDICTION[:1] if same else PREDICTION
+    for k in pred + METRICS:
+        q = pct.get(k)
+        if q is not None:
+            print(f"  {D.label(k)}: " + ", ".join(f"p{p} {D.text(k, v, '{:.5g}')}" for p, v in q.items()))
+    for r in out["requirements"]:
+        print(f"  P(fail) {r['requirement']}: {r['p_fail']:.4%} ({r['failed']} of {out['samples']})")
+    for k, worst in out["worst_samples"].items():
+        print(f"  {len(worst)} worst samples by {k} (linear prediction beside):")
+        for w in worst:
+            shown = [a for a in w if a != "index" and a not in PREDICTION]
+            beside = ", ".join(f"{a} {D.text(a, w[a], '{:.6g}')}" for a in pred if a in w)
+            print("    " + ", ".join(f"{a} {D.text(a, w[a], '{:.6g}')}" for a in shown)
+                  + f"; {beside} (sample {w['index']})")
+    notes = [(out["fit_failures"], "nutation fits that failed (tau_fit_s is null; such samples fail a tau requirement)"),
+             (out["not_settled"], "runs whose cone angle did not settle within the run"),
+             (out["incomplete_runs"], "runs that diverged or stopped before the end")]
+    for n, what in notes:
+        if n:
+            print(f"  {n} {what}")
+    if out["rejected"]:
+        print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
+    for f in (args.csv, args.out):
+        if f:
+            print(f"  wrote {f}")
+    return 0
+
+
 def cmd_simulate(args) -> int:
     import time
     import warnings
@@ -318,6 +419,9 @@ def cmd_simulate(args) -> int:
 
     d = load(args.config)
     _check_outputs(args, "csv", "plot")
+    if args.scenario is not None and args.nutation_rate is not None:
+        raise DualSpinError("does not apply to a scenario: give [acquisition] initial_nutation_rate",
+                            "--nutation-rate")
     opt = SimOptions(
         model=args.model,
         duration=cli_quantity(args.duration, "--duration", "time") if args.duration is not None else None,
@@ -325,11 +429,19 @@ def cmd_simulate(args) -> int:
                        if args.nutation_rate is not None else SimOptions.nutation_rate),
         mode_amplitude=args.mode_amplitude, controller=not args.open_loop,
         rtol=args.rtol, atol=args.atol)
+    if args.scenario == "acquisition":
+        from .scenario import check
+        check(d, opt)          # bad input first, before any compilation
     if opt.model == "nonlinear" and d.vehicle.has_nutation:
         from .core import nonlinear
-        if not nonlinear.is_cached():
-            print("dualspin: compiling the nonlinear model (first run only, about 2 s)", file=sys.stderr)
-    a = analyze(d.vehicle, d.controller, d.name)
+        from .params import one_point
+        from .simulate import _nonlinear_params
+        if not nonlinear.is_cached(_nonlinear_params(d, one_point(d.vehicle, d.controller), True)):
+            print("dualspin: compiling the nonlinear model (first run after installation only, a few seconds)",
+                  file=sys.stderr)
+    if args.scenario == "acquisition":
+        return _simulate_acquisition(args, d, opt)
+    a = analyze(d.vehicle, d.controller, d.name, motor=d.motor, nutation_rate=opt.nutation_rate)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
@@ -352,6 +464,8 @@ def cmd_simulate(args) -> int:
         raise
     out = r.to_dict()
     out["wall_time_s"] = wall
+    if a.motor is not None:
+        out["motor"] = a.motor.to_dict()
     if a.nutation:
         nd = a.nutation.to_dict()
         out["analysis"] = {"tau_exact_s": nd["tau_exact_s"], "tau_net_exact_s": nd["tau_net_exact_s"]}
@@ -388,6 +502,70 @@ def cmd_simulate(args) -> int:
               f"(fit vs reference {pct(ref['flex_relative_difference'][i])})")
         if f["warning"]:
             print(f"    warning: {f['warning']}")
+    print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)")
+    if out["peak_cone_angle_deg"] is not None:
+        print(f"  peak nutation cone half-angle: {out['peak_cone_angle_deg']:.4g} deg")
+    if d.motor is not None:
+        print(f"  motor torque: peak {out['peak_motor_torque_n_m']:.4g} N m, RMS {out['rms_motor_torque_n_m']:.4g} N m; "
+              f"saturated {out['saturation_time_s']:.4g} s"
+              + (f" (the analysis: the loop asks {out['motor']['demand_n_m']:.4g} N m at the initial nutation)"
+                 if out.get("motor") and out["motor"]["demand_n_m"] is not None else ""))
+    for name in ("csv", "plot"):
+        if getattr(args, name):
+            print(f"  wrote {getattr(args, name)}")
+    return 0
+
+
+def _simulate_acquisition(args, d, opt) -> int:
+    """``simulate --scenario acquisition``: the despin acquisition, its metrics, CSV and figure."""
+    import time
+    import warnings
+
+    from .output import CsvSink, abort_all, commit_all, dumps
+    from .scenario import acquire
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        r = acquire(d, opt)
+    wall = time.perf_counter() - t0
+    for w in r.warnings:
+        print(f"dualspin: warning: {w}", file=sys.stderr)
+    sink, part = None, None
+    try:   # the CSV and the plot commit together or not at all
+        if args.csv:
+            sink = CsvSink(args.csv)
+            sink.write({}, r.columns())
+        if args.plot:
+            from . import plots
+            part = plots.save(plots.acquisition_figure(r, title=d.name), args.plot, commit=False, option="--plot")
+        commit_all([sink, part])
+    except BaseException:
+        abort_all([sink, part])
+        raise
+    out = r.to_dict()
+    out["wall_time_s"] = wall
+    if args.json:
+        print(dumps(out))
+        return 0
+
+    def g(x, unit="", fmt=".4g"):
+        return "-" if x is None else f"{x:{fmt}}{unit}"
+
+    print(f"{d.name}: despin acquisition, nonlinear model, {out['duration_s']:.4g} s, {out['samples']} samples, "
+          f"{out['steps']} steps, {wall:.2f} s wall")
+    print(f"  all-spun start: {g(out['initial_spin_rate_rad_s'], ' rad/s')} (spin axis tilted "
+          f"{g(out['initial_tilt_deg'], ' deg')} from the payload z axis); rate loop K_r = "
+          f"{g(out['rate_gain_n_m_s_rad'], ' N m s/rad')}, motor limit {g(out['torque_limit_n_m'], ' N m')}")
+    print(f"  despin time (mean |w_z| over a nutation period < {g(out['handover_rate_rad_s'], ' rad/s')}, hand-over): "
+          f"{g(out['despin_time_s'], ' s')}")
+    print(f"  peak nutation cone half-angle: {g(out['peak_cone_angle_deg'], ' deg')}; at the end "
+          f"{g(out['final_cone_angle_deg'], ' deg')}")
+    print(f"  momentum exchanged (rotor): {g(out['momentum_exchanged_n_m_s'], ' N m s')} (rotor "
+          f"{g(out['rotor_rate_initial_rad_s'], ' rad/s')} -> {g(out['rotor_rate_final_rad_s'], ' rad/s')})")
+    print(f"  final pointing error (azimuth from the hand-over attitude): {g(out['final_pointing_error_deg'], ' deg')}")
+    print(f"  motor torque: peak {g(out['peak_motor_torque_n_m'], ' N m')}, RMS {g(out['rms_motor_torque_n_m'], ' N m')}; "
+          f"saturated {g(out['saturation_time_s'], ' s')}")
     print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)")
     for name in ("csv", "plot"):
         if getattr(args, name):
@@ -641,6 +819,10 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--json", action="store_true", help="print the JSON result")
     sm.add_argument("--csv", metavar="F", type=_path("--csv"), help="write the time histories to F")
     sm.add_argument("--plot", metavar="F", type=_path("--plot"), help="draw the time histories (PNG/SVG/PDF)")
+    sm.add_argument("--scenario", choices=["acquisition"], default=None,
+                    help="a whole manoeuvre instead of a nutation transient: 'acquisition' starts all-spun, "
+                         "despins the payload under motor.torque_limit with a rate loop and hands over to the "
+                         "pointing loop ([acquisition] settings; default duration: the despin estimate + 600 s)")
     _units_arg(sm)
     sm.set_defaults(func=cmd_simulate)
 
@@ -728,7 +910,28 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", metavar="F.parquet", type=_path("--out"),
                    help="write every sample to the Apache Parquet file F.parquet (streamed; SI values, "
                         "units and labels in the column metadata; docs/reference.md)")
+    m.add_argument("--simulate", choices=["linear", "nonlinear"],
+                   help="time-domain Monte Carlo: also simulate every sample (linear closed loop, or the "
+                        "nonlinear model with [motor] and [sensor]) and report fitted tau, cone angle, motor "
+                        "torque, saturation and settling per sample; --chunk then defaults to 64 and --workers counts "
+                        "worker processes (docs/time-domain-monte-carlo.md)")
+    m.add_argument("--duration", metavar="S", help="with --simulate: simulated time per sample, e.g. 900 or "
+                                                   "'15 min' (default 900 s)")
+    m.add_argument("--require", action="append", metavar="EXPR",
+                   help="with --simulate: a requirement whose P(fail) is reported, METRIC OP VALUE [at TIME], "
+                        "e.g. 'cone_angle_deg<=0.1 at 600s', 'tau_fit_s<=300', 'peak_motor_torque_n_m<0.5'; "
+                        "repeat for more")
+    m.add_argument("--settle-cone", metavar="DEG",
+                   help="with --simulate: the cone angle the settling time is measured to (deg; default 10 %% "
+                        "of each sample's initial cone angle)")
+    m.add_argument("--rtol", type=_finite_float("--rtol"), default=None,
+                   help="with --simulate nonlinear: integrator relative tolerance (default 1e-7)")
+    m.add_argument("--atol", type=_finite_float("--atol"), default=None,
+                   help="with --simulate nonlinear: integrator absolute tolerance (default 1e-10)")
+    m.add_argument("--samples-per-period", type=_positive_int("--samples-per-period"), default=None, metavar="N",
+                   help="with --simulate: output samples per period of the fastest mode (default 8)")
     _parallel_args(m)
+    m.set_defaults(chunk=None)       # 65536 for the analysis, 64 with --simulate (cmd_montecarlo)
     _units_arg(m)
     _keys_epilog(m)
     m.set_defaults(func=cmd_montecarlo)

@@ -16,17 +16,26 @@ from pathlib import Path
 
 from .compensators import STAGE_KEYS, Controller, Sampling, Stage
 from .errors import ConfigError, ConfigFileError, DualSpinError
+from .hardware import Acquisition, Motor, Sensor
 from .units import MAX_STAGES, parse_quantity
 from .vehicle import Damper, DualSpinVehicle, FlexMode, PassiveDamping
 
-TOP_KEYS = {"name", "description", "vehicle", "controller", "flex_modes", "passive", "damper"}
+TOP_KEYS = {"name", "description", "vehicle", "controller", "flex_modes", "passive", "damper", "dampers",
+            "motor", "sensor", "acquisition"}
 VEHICLE_KEYS = {"Ixx": "inertia", "Iyy": "inertia", "Izz_payload": "inertia",
                 "Izz_rotor": "inertia", "Ixz_payload": "inertia", "spin_rate": "angular_rate"}
 FLEX_KEYS = {"frequency": "frequency", "effective_inertia": "inertia", "zeta": "dimensionless"}
-PASSIVE_KEYS = {"time_constant": "time"}
+PASSIVE_KEYS = {"time_constant": "time", "payload_time_constant": "time", "rotor_time_constant": "time"}
+# a damper table's keys and their kinds; ``body`` is a string ("payload" default, or "rotor")
 DAMPER_KEYS = {"mass": "mass", "position": "length", "axis": "dimensionless",
-               "stiffness": "stiffness", "damping": "damping"}
+               "stiffness": "stiffness", "damping": "damping", "body": "body"}
 CONTROLLER_KEYS = {"gain", "stages", "sample_time", "compute_delay", "prewarp"}
+# the despin hardware and the acquisition scenario (dualspin.hardware); absent tables mean ideal parts
+MOTOR_KEYS = {"torque_limit": "torque", "rate_limit": "torque_rate", "friction_viscous": "rotational_damping",
+              "friction_coulomb": "torque", "time_constant": "time", "coulomb_rate": "angular_rate"}
+SENSOR_KEYS = {"sample_time": "time", "noise": "angle", "quantization": "angle", "bias": "angle", "seed": None}
+ACQUISITION_KEYS = {"handover_rate": "angular_rate", "rate_gain": "rotational_damping",
+                    "initial_nutation_rate": "angular_rate"}
 
 EXAMPLES = ("paper_despin", "paper_pointing", "paper_pointing_no_notch")
 
@@ -40,6 +49,9 @@ class Design:
     controller: Controller
     raw: dict
     source: str = ""
+    motor: Motor | None = None               # [motor]; None: an ideal motor
+    sensor: Sensor | None = None             # [sensor]; None: an ideal, continuous azimuth sensor
+    acquisition: Acquisition | None = None   # [acquisition]; None: the defaults of dualspin.hardware
 
 
 def _table(d, key: str) -> dict:
@@ -134,36 +146,68 @@ def vehicle_from_dict(d: dict) -> DualSpinVehicle:
             raise _with_input(e.rekeyed(key), d) from None
     passive = None
     if "passive" in d:
-        q = _quantities(_table(d["passive"], "passive"), PASSIVE_KEYS, "passive", ("time_constant",))
+        t = _table(d["passive"], "passive")
+        if not any(k in t for k in PASSIVE_KEYS):
+            raise ConfigError(f"missing required key: give one of {', '.join(PASSIVE_KEYS)}", "passive.time_constant")
+        q = _quantities(t, PASSIVE_KEYS, "passive")
         try:
             passive = PassiveDamping(**q)
         except DualSpinError as e:
             raise _with_input(e.rekeyed("passive"), d) from None
-    damper = _damper(d) if "damper" in d else None
+    prefixes = damper_prefixes(d)
+    dampers = tuple(_damper(get_path(d, pre), pre, d) for pre in prefixes)
     try:
-        return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, damper=damper, **vq)
+        return DualSpinVehicle(flex_modes=tuple(modes), passive=passive, dampers=dampers, **vq)
     except DualSpinError as e:
-        raise _with_input(e, d) from None
+        raise _with_input(_damper_key(e, prefixes), d) from None
 
 
-def _damper(d: dict) -> Damper:
-    t = _table(d["damper"], "damper")
-    _check_keys(t, DAMPER_KEYS, "damper")
+def damper_prefixes(d: dict) -> list[str]:
+    """The dotted prefix of each damper table of a raw configuration, in the order of
+    ``DualSpinVehicle.dampers``: ``["damper"]`` for the single ``[damper]`` table, ``dampers.0``,
+    ``dampers.1``, ... for ``[[dampers]]`` (the two forms exclude each other)."""
+    if "damper" in d and "dampers" in d:
+        raise ConfigError("give one [damper] table or a [[dampers]] list, not both", "dampers")
+    if "damper" in d:
+        return ["damper"]
+    lst = d.get("dampers", [])
+    if not isinstance(lst, list):
+        raise ConfigError("expected an array of tables [[dampers]]", "dampers")
+    return [f"dampers.{i}" for i in range(len(lst))]
+
+
+def _damper_key(e: DualSpinError, prefixes: list[str]) -> DualSpinError:
+    """A vehicle error about ``dampers.I.<key>`` keyed by the table it came from (``damper.<key>``)."""
+    if prefixes == ["damper"] and e.key and (e.key == "dampers" or e.key.startswith("dampers.0")):
+        rest = e.key[len("dampers.0"):] if e.key.startswith("dampers.0") else ""
+        return type(e)(e.message, "damper" + rest)
+    return e
+
+
+def _damper(t, pre: str, d: dict) -> Damper:
+    t = _table(t, pre)
+    _check_keys(t, DAMPER_KEYS, pre)
     q = {}
     for k, kind in DAMPER_KEYS.items():
+        if k == "body":
+            body = t.get("body", "payload")
+            if not isinstance(body, str):
+                raise ConfigError('expected "payload" or "rotor"', f"{pre}.body")
+            q[k] = body
+            continue
         if k not in t:
-            raise ConfigError("missing required key", f"damper.{k}")
+            raise ConfigError("missing required key", f"{pre}.{k}")
         if k in ("position", "axis"):
             v = t[k]
             if not isinstance(v, list) or len(v) != 3:
-                raise ConfigError("expected a list of three components [x, y, z]", f"damper.{k}")
-            q[k] = tuple(parse_quantity(x, f"damper.{k}.{j}", kind) for j, x in enumerate(v))
+                raise ConfigError("expected a list of three components [x, y, z]", f"{pre}.{k}")
+            q[k] = tuple(parse_quantity(x, f"{pre}.{k}.{j}", kind) for j, x in enumerate(v))
         else:
-            q[k] = parse_quantity(t[k], f"damper.{k}", kind)
+            q[k] = parse_quantity(t[k], f"{pre}.{k}", kind)
     try:
         return Damper(**q)
     except DualSpinError as e:
-        raise _with_input(e.rekeyed("damper"), d) from None
+        raise _with_input(e.rekeyed(pre), d) from None
 
 
 def _with_input(e: DualSpinError, d: dict) -> DualSpinError:
@@ -221,7 +265,53 @@ def design_from_dict(d: dict, source: str = "") -> Design:
     name = d.get("name", Path(source).stem if source else "")
     if not isinstance(name, str):
         raise ConfigError("expected a string", "name")
-    return Design(name, vehicle_from_dict(d), controller_from_dict(d["controller"]), d, source)
+    vehicle, controller = vehicle_from_dict(d), controller_from_dict(d["controller"])
+    motor, sensor, acquisition = hardware_from_dict(d, controller)
+    return Design(name, vehicle, controller, d, source, motor, sensor, acquisition)
+
+
+def hardware_from_dict(d: dict, controller: Controller | None = None) -> tuple:
+    """The ``[motor]``, ``[sensor]`` and ``[acquisition]`` tables of a configuration as
+    (:class:`~dualspin.hardware.Motor` | None, :class:`~dualspin.hardware.Sensor` | None,
+    :class:`~dualspin.hardware.Acquisition` | None); an absent table is None (an ideal part, the
+    default acquisition). ``controller`` (its sample time) validates the sensor: noise and
+    quantization need ``sensor.sample_time`` or a digital controller.
+
+    Raises
+    ------
+    ConfigError
+        An unknown key, a wrong unit or a value out of range, naming the dotted key
+        (``motor.torque_limit``, ``sensor.noise``, ...).
+    """
+    motor = sensor = acq = None
+    if "motor" in d:
+        q = _quantities(_table(d["motor"], "motor"), MOTOR_KEYS, "motor")
+        try:
+            motor = Motor(**q)
+        except DualSpinError as e:
+            raise _with_input(e, d) from None
+    if "sensor" in d:
+        t = _table(d["sensor"], "sensor")
+        _check_keys(t, SENSOR_KEYS, "sensor")
+        q = {k: parse_quantity(v, f"sensor.{k}", SENSOR_KEYS[k]) for k, v in t.items() if k != "seed"}
+        if "seed" in t:
+            seed = t["seed"]
+            if isinstance(seed, bool) or not isinstance(seed, int):
+                raise ConfigError(f"expected an integer seed, got {seed!r}", "sensor.seed")
+            q["seed"] = seed
+        try:
+            sensor = Sensor(**q)
+            sensor.check(controller.sampling.sample_time if controller is not None and controller.sampling
+                         else None)
+        except DualSpinError as e:
+            raise _with_input(e, d) from None
+    if "acquisition" in d:
+        q = _quantities(_table(d["acquisition"], "acquisition"), ACQUISITION_KEYS, "acquisition")
+        try:
+            acq = Acquisition(**q)
+        except DualSpinError as e:
+            raise _with_input(e, d) from None
+    return motor, sensor, acq
 
 
 def read_toml(path) -> dict:

@@ -52,6 +52,7 @@ UNITS: dict[str, dict[str, str]] = {
 RESULT_UNITS: dict[str, tuple[str, float]] = {
     "s": ("s", 1.0), "rad/s": ("rad/s", 1.0), "Hz": ("Hz", 1.0), "1/s": ("1/s", 1.0),
     "deg": ("deg", 1.0), "%": ("%", 100.0), "": ("", 1.0), "yes/no": ("", 1.0),
+    "N m": ("N*m", 1.0),
 }
 _PRETTY = {"kg*m**2": "kg m²", "slug*ft**2": "slug ft²", "N*m/rad": "N m/rad", "ft*lbf/deg": "ft lbf/deg",
            "ft*lbf/rad": "ft lbf/rad", "N*s/m": "N s/m", "lbf*s/ft": "lbf s/ft"}
@@ -89,10 +90,28 @@ OTHER = {
     "controller.compute_delay": ("computation delay", "T_c", "time"),
     "controller.prewarp": ("prewarp frequency", "ω_p", "angular_rate"),
     "passive.time_constant": ("passive time constant", "τ_passive", "time"),
+    "passive.payload_time_constant": ("payload passive time constant", "τ_P", "time"),
+    "passive.rotor_time_constant": ("rotor passive time constant", "τ_R", "time"),
     "damper.mass": ("damper mass", "m_d", "mass"), "damper.position": ("damper position", "b", "length"),
     "damper.stiffness": ("damper stiffness", "k_d", "stiffness"),
     "damper.damping": ("damper damping coefficient", "c_d", "damping"),
 }
+# the time-domain Monte Carlo's initial conditions (inputs) and per-sample metrics (results; dualspin.tdmc)
+INITIAL = {"initial.nutation_rate": ("initial transverse rate", "ω_x0", "angular_rate"),
+           "initial.mode_amplitude": ("initial modal coordinate", "q_0", "dimensionless")}
+TD_METRICS = {
+    "tau_fit_s": ("fitted nutation time constant τ_fit", "τ_fit", "s"),
+    "tau_fit_error_s": ("standard error of the fitted τ", "σ_τ", "s"),
+    "tau_fit_relative_difference": ("fitted τ / exact net τ - 1", "", ""),
+    "peak_cone_angle_deg": ("peak nutation cone half-angle", "θ_max", "deg"),
+    "peak_motor_torque_n_m": ("peak despin motor torque", "|T_m|max", "N m"),
+    "rms_motor_torque_n_m": ("RMS despin motor torque", "T_m,rms", "N m"),
+    "saturation_time_s": ("time in torque saturation", "t_sat", "s"),
+    "settling_time_s": ("cone-angle settling time", "t_s", "s"),
+    "integrator_steps": ("integrator steps", "", ""),
+    "completed": ("run reached the end", "", "yes/no"),
+}
+_CONE_AT = re.compile(r"^cone_angle_deg_at_(.+)s$")
 # result fields (after "nutation." / "flex_modes.i."): label, symbol, unit kind
 FIELDS = {
     "tau_published_s": ("time constant τ, as published (Eq. 15/25)", "τ", "s"),
@@ -109,6 +128,12 @@ FIELDS = {
     "tau_low_gain_s": ("time constant τ, low-gain limit", "τ", "s"),
     "energy_sink_tau_s": ("damper energy-sink time constant τ_es", "τ_es", "s"),
     "energy_sink_coupling": ("damper energy-sink coupling", "", ""),
+    "energy_sink_payload_rate_per_s": ("payload dampers' energy-sink rate", "σ_es,P", "1/s"),
+    "energy_sink_rotor_rate_per_s": ("rotor dampers' energy-sink rate", "σ_es,R", "1/s"),
+    "energy_sink_exact_rate_per_s": ("dampers' exact loop-open rate", "σ_d", "1/s"),
+    "energy_sink_first_order_error": ("energy-sink first-order error", "", ""),
+    "floquet_period_s": ("Floquet period 2π/Ω (rotor damper)", "T", "s"),
+    "floquet_error_per_s": ("Floquet exponent error estimate", "", "1/s"),
     "damping_ratio_published": ("damping ratio ζ, as published", "ζ", "%"),
     "damping_ratio_closed_form": ("damping ratio ζ, corrected first order", "ζ", "%"),
     "damping_ratio_exact": ("damping ratio ζ, exact", "ζ", "%"),
@@ -130,6 +155,7 @@ FIELDS = {
     "root_method": ("root identification", "", ""), "repeated_group": ("repeated-mode group", "", ""),
 }
 _MODE = re.compile(r"^flex_modes\.(\d+)\.(.+)$")
+_DAMPERS = re.compile(r"^dampers\.(\d+)\.(mass|position|stiffness|damping)$")      # [[dampers]] (dualspin.params)
 
 
 def entry(key: str) -> Entry:
@@ -139,6 +165,17 @@ def entry(key: str) -> Entry:
         return Entry(*VEHICLE[parts[1]])
     if key in OTHER:
         return Entry(*OTHER[key])
+    dm = _DAMPERS.match(key)
+    if dm:
+        label, sym, kind = OTHER[f"damper.{dm.group(2)}"]
+        return Entry(label.replace("damper", f"damper {dm.group(1)}", 1), sym, kind)
+    if key in INITIAL:
+        return Entry(*INITIAL[key])
+    if key in TD_METRICS:
+        return Entry(*TD_METRICS[key], True)
+    cone = _CONE_AT.match(key)
+    if cone:
+        return Entry(f"nutation cone half-angle at {cone.group(1)} s", "θ", "deg", True)
     if parts[0] == "controller" and len(parts) == 4 and parts[1] == "stages" and parts[3] in STAGE:
         label, sym = STAGE[parts[3]]
         return Entry(f"stage {parts[2]} {label}", sym, STAGE_KIND.get(parts[3], "dimensionless"))

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import make_batch, parameter_kind
+from .params import design_parameters, make_batch, parameter_kind
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
@@ -57,15 +57,18 @@ class Dispersion:
 _DISP = re.compile(r"^\s*([^=\s]+)\s*=\s*(normal|uniform)\s*\(([^,]+),([^)]+)\)\s*(.*?)\s*$")
 
 
-def parse_disperse(design: Design, text: str) -> Dispersion:
+def parse_disperse(design: Design, text: str, kinds: dict[str, str] | None = None) -> Dispersion:
     """Parse ``KEY=normal(MEAN,SD)`` or ``KEY=uniform(LO,HI)``; each argument may carry units,
-    or one unit may follow the parentheses (``normal(30, 5) slug*ft**2``)."""
+    or one unit may follow the parentheses (``normal(30, 5) slug*ft**2``).
+
+    ``kinds`` maps further keys (not parameters of the analysis: the time-domain Monte Carlo's
+    ``initial.*``, ``motor.*``, ``sensor.*``, :mod:`dualspin.tdmc`) to their quantity kinds."""
     m = _DISP.match(text)
     if not m:
         raise ConfigError(f"--disperse {shorten(text)}: expected KEY=normal(MEAN,SD) or KEY=uniform(LO,HI)",
                           "--disperse")
     key, dist, a, b, unit = m.groups()
-    kind = parameter_kind(design, key)
+    kind = kinds[key] if kinds and key in kinds else parameter_kind(design, key)
     a, b = (f"{x.strip()} {unit}".strip() if unit else x.strip() for x in (a, b))
     x, y = cli_quantity(a, key, kind), cli_quantity(b, key, kind)
     if dist == "normal" and not y > 0:
@@ -76,26 +79,55 @@ def parse_disperse(design: Design, text: str) -> Dispersion:
     return Dispersion(key, dist, x, y, unit_as_written(a))
 
 
-def _chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, exact: bool):
+MAX_REDRAWS = 100
+
+
+def draw(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, check=None):
+    """The physical samples of chunk ``index``: ``(values, rejected)`` (module docstring).
+
+    ``values`` maps every dispersed key to its SI draws; the analysis keys are checked by
+    :func:`~dualspin.params.make_batch`, the others by ``check(values) -> (valid mask, {key:
+    count})`` when given. Non-physical draws are redrawn (all keys of that sample), counted per key
+    in ``rejected``."""
     rng = np.random.default_rng([seed, index])
     values = {d.key: d.sample(rng, n) for d in disps}
+    analysis = [d.key for d in disps if check is None or d.key in design_keys(design)]
     rejected: dict[str, int] = {}
-    for _ in range(100):
-        b = make_batch(design, values, collect_invalid=True)
-        bad = ~b.valid
+    for _ in range(MAX_REDRAWS):
+        b = make_batch(design, {k: values[k] for k in analysis}, n=n, collect_invalid=True)
+        invalid = dict(b.invalid)
+        valid = np.broadcast_to(b.valid, (n,)).copy()
+        if check is not None:
+            ok, counts = check(values, valid)
+            valid &= ok
+            for k, c in counts.items():
+                invalid[k] = invalid.get(k, 0) + c
+        bad = ~valid
         if not bad.any():
             break
-        for k, c in b.invalid.items():
+        for k, c in invalid.items():
             rejected[k] = rejected.get(k, 0) + c
         for d in disps:
             values[d.key][bad] = d.sample(rng, int(bad.sum()))
     else:
-        if (~b.valid).mean() > 0.5:
-            key = max(b.invalid, key=b.invalid.get)
+        if bad.mean() > 0.5:
+            key = max(invalid, key=invalid.get)
             raise ConfigError("the dispersion is mostly non-physical (more than half of the draws "
-                              "still invalid after 100 redraws)", key)
-        keep = b.valid
-        values = {k: v[keep] for k, v in values.items()}
+                              f"still invalid after {MAX_REDRAWS} redraws)", key)
+        values = {k: v[valid] for k, v in values.items()}
+    return values, rejected
+
+
+def design_keys(design: Design) -> set[str]:
+    """The parameters of the analysis (:func:`~dualspin.params.design_parameters`, plus Ixz)."""
+    keys = set(design_parameters(design))
+    if design.vehicle.has_nutation:
+        keys.add("vehicle.Ixz_payload")
+    return keys
+
+
+def _chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, exact: bool):
+    values, rejected = draw(design, disps, seed, index, n)
     return values, evaluate(design, values, exact), rejected
 
 
@@ -212,6 +244,56 @@ def _metric_columns(cols: dict, exact: bool) -> list[str]:
     return [k for k in cols if k.endswith(suffix)]
 
 
+class Summary:
+    """What a Monte Carlo run keeps while the chunks stream past: percentiles of the analysis's time
+    constants and damping ratios (and of any further ``metrics``), the stability counts, the
+    :data:`N_WORST` least net-damped samples per mode, the redraw counts. Nothing per sample."""
+
+    def __init__(self, exact: bool, metrics: tuple[str, ...] = ()):
+        self.exact, self.metrics = exact, tuple(metrics)
+        self.kind = "exact" if exact else "closed_form"
+        self.pct: dict[str, Percentiles] = {}
+        self.counts: dict[str, list[int]] = {}        # mode -> [stable, total]
+        self.worst: dict[str, _Worst] = {}
+        self.rejected: dict[str, int] = {}
+        self.n = 0
+
+    def feed(self, values: dict, cols: dict, rejected: dict) -> None:
+        """One chunk: its drawn ``values``, result columns ``cols`` and redraw counts."""
+        for k, v in rejected.items():
+            self.rejected[k] = self.rejected.get(k, 0) + v
+        for k in _metric_columns(cols, self.exact) + [m for m in self.metrics if m in cols]:
+            self.pct.setdefault(k, Percentiles()).feed(cols[k])
+        kind = self.kind
+        for k in cols:
+            if k.endswith(".stable"):
+                mode, st = k[:-7], np.asarray(cols[k], bool)
+                c = self.counts.setdefault(mode, [0, 0])
+                c[0] += int(st.sum())
+                c[1] += st.size
+                self.worst.setdefault(mode, _Worst()).feed(self.n, cols[f"{mode}.damping_ratio_net_{kind}"],
+                                                           cols[f"{mode}.damping_ratio_{kind}"], values)
+        self.n += len(next(iter(values.values())))
+
+    def result(self, seed: int, chunk: int, disps: list[Dispersion]) -> MonteCarloResult:
+        kind = self.kind
+        p_unstable = {k: float(1.0 - c[0] / c[1]) for k, c in self.counts.items()}
+        percentiles = {k: {str(p): q.get(p) for p in PERCENTILES} for k, q in self.pct.items()}
+        method = next(iter(self.pct.values())).method if self.pct else "exact"
+        worst_out = {m: [{"index": i, f"damping_ratio_net_{kind}": net, f"damping_ratio_{kind}": loop, **vals}
+                         for net, i, loop, vals in w.rows] for m, w in self.worst.items()}
+        return MonteCarloResult(self.n, seed, self.exact, chunk, disps, p_unstable, percentiles, worst_out,
+                                self.rejected, method)
+
+
+def check_dispersions(disps: list[Dispersion], samples: int) -> None:
+    """At least one sample, each key dispersed once."""
+    if samples < 1:
+        raise ConfigError(f"--samples must be at least 1, got {samples}", "--samples")
+    if len({d.key for d in disps}) != len(disps):
+        raise ConfigError("the same key is dispersed twice", "--disperse")
+
+
 def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact: bool = True,
         chunk: int = CHUNK, workers: int | None = None, client=None, progress=None,
         sink=None) -> MonteCarloResult:
@@ -220,39 +302,13 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, exact:
     ``sink(i0, values, columns)``, when given, is called for every chunk in sample order as it is
     summarised: the per-sample rows, ``values`` the drawn parameters (key -> SI array) and
     ``columns`` the result columns of samples ``i0, i0 + 1, ...`` (the indices of ``worst``)."""
-    if samples < 1:
-        raise ConfigError(f"--samples must be at least 1, got {samples}", "--samples")
-    if len({d.key for d in disps}) != len(disps):
-        raise ConfigError("the same key is dispersed twice", "--disperse")
+    check_dispersions(disps, samples)
     tasks = ((design, disps, seed, i, min(chunk, samples - i * chunk), exact)
              for i in range((samples + chunk - 1) // chunk))             # lazily: any number of chunks
     results = ordered_map(_chunk, tasks, workers, client, progress, size=lambda t: t[4])
-    kind = "exact" if exact else "closed_form"
-    pct: dict[str, Percentiles] = {}
-    counts: dict[str, list[int]] = {}        # mode -> [stable, total]
-    worst: dict[str, _Worst] = {}
-    rejected: dict[str, int] = {}
-    n = 0
+    summary = Summary(exact)
     for values, cols, rej in results:        # streamed: nothing per sample is kept beyond a chunk
         if sink is not None:
-            sink(n, values, cols)
-        for k, v in rej.items():
-            rejected[k] = rejected.get(k, 0) + v
-        for k in _metric_columns(cols, exact):
-            pct.setdefault(k, Percentiles()).feed(cols[k])
-        for k in cols:
-            if k.endswith(".stable"):
-                mode, st = k[:-7], np.asarray(cols[k], bool)
-                c = counts.setdefault(mode, [0, 0])
-                c[0] += int(st.sum())
-                c[1] += st.size
-                worst.setdefault(mode, _Worst()).feed(n, cols[f"{mode}.damping_ratio_net_{kind}"],
-                                                      cols[f"{mode}.damping_ratio_{kind}"], values)
-        n += len(next(iter(values.values())))
-    p_unstable = {k: float(1.0 - c[0] / c[1]) for k, c in counts.items()}
-    percentiles = {k: {str(p): q.get(p) for p in PERCENTILES} for k, q in pct.items()}
-    method = next(iter(pct.values())).method if pct else "exact"
-    worst_out = {m: [{"index": i, f"damping_ratio_net_{kind}": net, f"damping_ratio_{kind}": loop, **vals}
-                     for net, i, loop, vals in w.rows] for m, w in worst.items()}
-    return MonteCarloResult(n, seed, exact, chunk, disps, p_unstable, percentiles, worst_out, rejected,
-                            method)
+            sink(summary.n, values, cols)
+        summary.feed(values, cols, rej)
+    return summary.result(seed, chunk, disps)

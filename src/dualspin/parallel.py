@@ -1,7 +1,10 @@
-"""Ordered, bounded parallel map over chunks: a thread pool here, or a Dask cluster.
+"""Ordered, bounded parallel map over chunks: a thread pool or a process pool here, or a Dask cluster.
 
 numpy releases the GIL in its array kernels, so threads use every core for
-the vectorised chunk evaluations without pickling anything. At most two
+the vectorised chunk evaluations without pickling anything. Work that holds the
+GIL (the time-domain Monte Carlo's fits, :mod:`dualspin.tdmc`) runs in a pool of
+processes instead (``processes=True``: started by a fork server, numba limited to
+one thread each, so the workers do not oversubscribe the cores). At most two
 chunks per worker are in flight, so memory stays bounded however many chunks
 there are; results come back in submission order.
 """
@@ -15,11 +18,24 @@ from collections import deque
 CHUNK = 1 << 16      # points per chunk of a sweep or a Monte Carlo run (``--chunk``'s default)
 
 
-def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None):
+def _process_init() -> None:
+    """A process-pool worker: one numba thread (the pool's processes are the parallelism)."""
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except Exception:  # noqa: BLE001 - numba absent or its threading layer unavailable: nothing to limit
+        pass
+
+
+def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None,
+                processes: bool = False):
     """Yield ``fn(*args)`` for every ``args`` in ``arglist`` (any iterable, consumed as the window
     of in-flight tasks moves on), in order.
 
     ``client``: a ``dask.distributed.Client`` to run on instead of threads.
+    ``processes``: a pool of ``workers`` processes instead of threads (``fn`` and its arguments
+    must pickle).
     ``progress.update(size(args))`` is called as each result is yielded.
     """
     it = iter(arglist)                       # consumed lazily: a task list of any length costs nothing
@@ -40,7 +56,13 @@ def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=N
             return
         import concurrent.futures as cf
 
-        pool = cf.ThreadPoolExecutor(workers)
+        if processes:
+            import multiprocessing as mp
+
+            pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver"),
+                                          initializer=_process_init)
+        else:
+            pool = cf.ThreadPoolExecutor(workers)
         submit = lambda args: pool.submit(fn, *args)  # noqa: E731
         window = 2 * workers
     try:

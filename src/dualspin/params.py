@@ -14,13 +14,22 @@ from __future__ import annotations
 import numpy as np
 
 from .compensators import STAGE_KEYS, as_controller, gain_check, stage_checks
-from .config import DAMPER_KEYS, FLEX_KEYS, VEHICLE_KEYS, Design
+from .config import DAMPER_KEYS, FLEX_KEYS, VEHICLE_KEYS, Design, damper_prefixes
 from .core.charfn import Batch
 from .core.controller import poly_mul, stage_coefficients
 from .core.plant import PlantParams
 from .errors import ConfigError
 from .plant import plant_params
-from .vehicle import Check, damper_checks, mode_checks, passive_checks, value_at, vehicle_checks
+from .vehicle import (
+    PASSIVE_SOURCES,
+    Check,
+    damper_checks,
+    mode_checks,
+    passive_checks,
+    rotor_damper_spin_checks,
+    value_at,
+    vehicle_checks,
+)
 
 
 def one_point(vehicle, controller) -> Batch:
@@ -30,7 +39,8 @@ def one_point(vehicle, controller) -> Batch:
     one = lambda a: None if a is None else np.asarray(a, float)[..., None]  # noqa: E731
     return Batch(1, PlantParams(p.nutation, *[one(x) for x in p[1:]]),
                  [np.array([x]) for x in c.num], [np.array([x]) for x in c.den],
-                 np.array([c.delay]), _has_passive(vehicle.passive is not None, p.has_damper, vehicle.has_nutation))
+                 np.array([c.delay]), _has_passive(vehicle.passive is not None, bool(vehicle.dampers),
+                                                   vehicle.has_nutation))
 
 
 # the damper's variable keys (a sweep or Monte Carlo may vary them); position and axis stay fixed
@@ -41,6 +51,18 @@ def _has_passive(passive_table: bool, damper: bool, nutation: bool) -> bool:
     """The batch has passive dissipation (``[passive]`` or a damper): the results table then
     carries net roots beside the loop-only ones (a damper is locked in the loop-only model)."""
     return nutation and (passive_table or damper)
+
+
+def damper_keys(design: Design) -> list[str]:
+    """The dotted prefix of each of the vehicle's dampers (``vehicle.dampers`` order): ``damper`` for
+    the single ``[damper]`` table, ``dampers.0``, ``dampers.1``, ... for ``[[dampers]]``
+    (:func:`dualspin.config.damper_prefixes`); a design built in Python with one damper uses
+    ``damper``, with several ``dampers.I``."""
+    n = len(design.vehicle.dampers)
+    pre = damper_prefixes(design.raw) if isinstance(design.raw, dict) else []
+    if len(pre) == n:
+        return pre
+    return ["damper"] if n == 1 else [f"dampers.{i}" for i in range(n)]
 
 
 def design_parameters(design: Design) -> dict[str, float]:
@@ -56,9 +78,9 @@ def design_parameters(design: Design) -> dict[str, float]:
                     f"flex_modes.{i}.effective_inertia": m.effective_inertia,
                     f"flex_modes.{i}.zeta": m.zeta})
     if v.passive is not None:
-        out["passive.time_constant"] = v.passive.time_constant
-    if v.damper is not None:
-        out.update({f"damper.{k}": getattr(v.damper, k) for k in DAMPER_VARIABLE})
+        out.update({f"passive.{k}": t for k, t in v.passive.sources.items()})
+    for pre, dm in zip(damper_keys(design), v.dampers):
+        out.update({f"{pre}.{k}": getattr(dm, k) for k in DAMPER_VARIABLE})
     if c.gain is not None:
         out["controller.gain"] = c.gain
     for i, st in enumerate(c.stages):
@@ -85,6 +107,8 @@ def parameter_kind(design: Design, key: str) -> str:
         return "time"
     if parts[0] == "damper":
         return DAMPER_KEYS[parts[1]]
+    if parts[0] == "dampers":
+        return DAMPER_KEYS[parts[2]]
     if key == "controller.gain":
         return "gain"
     st = design.controller.stages[int(parts[2])]
@@ -161,17 +185,21 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
     for i in range(m):
         _check.apply(mode_checks(f"flex_modes.{i}.", f[i], d2[i], z[i]))
     _check.apply(vehicle_checks(Izz, nut, Ixx, Iyy, Izr, Ixz, spin, list(d2)))
-    has_passive = "passive.time_constant" in p
-    if has_passive:
-        tp = g("passive.time_constant")
-        _check.apply(passive_checks("passive.time_constant", tp))
+    passive_keys = [f"passive.{k}" for k in PASSIVE_SOURCES if f"passive.{k}" in p]
+    has_passive = bool(passive_keys)
+    sigma = np.zeros(shape)
+    for k in passive_keys:
+        tp = g(k)
+        _check.apply(passive_checks(k, tp))
         with np.errstate(divide="ignore"):
-            sigma = 1.0 / tp
-    else:
-        sigma = np.zeros(shape)
+            sigma = sigma + 1.0 / tp
+    if has_passive:
+        _check(sigma != 0, passive_keys[0], sigma, "the passive time constants' rates cancel (net rate 0)")
     h = Izr * spin if nut else np.zeros(shape)
-    damper = _damper(v, g, shape, _check, Ixx, Iyy, Izz, Ixz) if (v.damper is not None and nut) else (None,) * 5
-    plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f, *damper)
+    dampers = _dampers(design, g, shape, _check, Ixx, Iyy, Izz, Ixz, Izr, spin) if (v.dampers and nut) \
+        else (None,) * 10
+    plant = PlantParams(nut, Izz, Ixx, Iyy, Ixz, h, sigma, d2, z, 2 * np.pi * f, *dampers,
+                        spin if nut else None)
     raw = lambda k, default=0.0: np.asarray(p.get(k, default), float)  # noqa: E731
     num, den, delay = _controller(design, raw, shape, _check)
 
@@ -179,36 +207,66 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
         return None if a is None else np.asarray(a).reshape(np.shape(a)[:np.ndim(a) - len(shape)] + (N,))
     keep = lambda c: np.asarray(c) if np.ndim(c) == 0 else flat(np.broadcast_to(c, shape))  # noqa: E731
     b = Batch(N, PlantParams(nut, *[flat(x) for x in plant[1:]]), [keep(c) for c in num],
-              [keep(c) for c in den], keep(delay), _has_passive(has_passive, plant.has_damper, nut),
+              [keep(c) for c in den], keep(delay),
+              _has_passive(has_passive, plant.has_damper or plant.has_rotor_damper, nut),
               {k: flat(np.broadcast_to(val, shape)) for k, val in values.items()})
     b.valid = flat(_check.valid)
     b.invalid = _check.failed
     return b
 
 
-def _damper(v, g, shape, _check, Ixx, Iyy, Izz, Ixz):
-    """The damper's arrays for :class:`PlantParams` (a leading axis of one damper; position and
-    axis fixed, broadcast over the points), each point checked: mass and stiffness positive,
-    damping >= 0, and the rigid remainder J - m (|b|^2 I - b b^T) positive definite (the vehicle
-    inertias include the damper mass at rest)."""
-    dm = v.damper
-    mass, k, c = g("damper.mass"), g("damper.stiffness"), g("damper.damping")
-    _check.apply(damper_checks("damper.", mass, k, c))
-    b = np.asarray(dm.position, float)
-    n = np.asarray(dm.axis, float)
+def _dampers(design, g, shape, _check, Ixx, Iyy, Izz, Ixz, Izr, spin):
+    """The dampers' arrays for :class:`PlantParams`: payload dampers then rotor dampers, each five
+    arrays with a leading axis over them (position and axis fixed, broadcast over the points), each
+    point checked: mass and stiffness positive, damping >= 0, a rotor damper's spring stronger than
+    the spin's centrifugal softening, the rigid remainder J - sum m (|b|^2 I - b b^T) positive
+    definite (the vehicle inertias include the damper masses at rest, a rotor damper's averaged
+    over a revolution) and the rotor's rigid part Izz_rotor - sum m |b|^2 positive."""
+    v = design.vehicle
     J = np.zeros(shape + (3, 3))
     J[..., 0, 0], J[..., 1, 1], J[..., 2, 2] = Ixx, Iyy, Izz
     J[..., 0, 2] = J[..., 2, 0] = -Ixz
-    J = J - mass[..., None, None] * (b @ b * np.eye(3) - np.outer(b, b))
+    rotor_rigid = np.array(Izr, float)
+    parts = {"payload": [], "rotor": []}
+    heaviest, mmax = None, None
+    for pre, dm in zip(damper_keys(design), v.dampers):
+        mass, k, c = g(f"{pre}.mass"), g(f"{pre}.stiffness"), g(f"{pre}.damping")
+        _check.apply(damper_checks(f"{pre}.", mass, k, c))
+        b = np.asarray(dm.position, float)
+        n = np.asarray(dm.axis, float)
+        if dm.on_rotor:
+            _check.apply(rotor_damper_spin_checks(f"{pre}.", mass, k, n, spin))
+            half = 0.5 * (b @ b)
+            J[..., 0, 0] -= mass * half
+            J[..., 1, 1] -= mass * half
+            rotor_rigid = rotor_rigid - mass * (b @ b)
+        else:
+            J = J - mass[..., None, None] * (b @ b * np.eye(3) - np.outer(b, b))
+        if mmax is None or np.max(mass) > mmax:
+            heaviest, mmax = pre, np.max(mass)
+        parts[dm.body].append((pre, mass, b, n, k, c))
     with np.errstate(invalid="ignore"):
         pd = np.linalg.eigvalsh(np.where(np.isfinite(J), J, 0.0))[..., 0] > 0
-    _check(pd, "damper.mass", mass, "leaves a rigid remainder J - m(|b|^2 I - b b^T) that is not positive "
-           "definite (the vehicle inertias must include the damper mass)")
+    _check(pd, f"{heaviest}.mass", g(f"{heaviest}.mass"), "leaves a rigid remainder J - sum m(|b|^2 I - b b^T) "
+           "that is not positive definite (the vehicle inertias must include the damper masses)")
+    if parts["rotor"]:
+        pre = max(parts["rotor"], key=lambda x: np.max(x[1] * (x[2] @ x[2])))[0]
+        _check(rotor_rigid > 0, f"{pre}.mass", g(f"{pre}.mass"), "with the other rotor dampers, m |b|^2 exceeds "
+               "Izz_rotor (the rotor inertia must include the rotor dampers' masses)")
     vec = lambda x: np.broadcast_to(x.reshape((1, 3) + (1,) * len(shape)), (1, 3) + shape)  # noqa: E731
-    # points that failed a check (collected, not raised) get harmless stand-ins: their results are
-    # meaningless anyway, and sqrt(m) of a negative mass must not poison the whole batch
-    mass, k, c = np.where(mass > 0, mass, 1.0), np.where(k > 0, k, 1.0), np.where(c >= 0, c, 0.0)
-    return mass[None], vec(b), vec(n), k[None], c[None]
+    out = []
+    for body in ("payload", "rotor"):
+        if not parts[body]:
+            out += [None] * 5
+            continue
+        # points that failed a check (collected, not raised) get harmless stand-ins: their results are
+        # meaningless anyway, and sqrt(m) of a negative mass must not poison the whole batch
+        ms = [np.where(m > 0, m, 1.0) for _, m, _, _, _, _ in parts[body]]
+        ks = [np.where(k > 0, k, 1.0) for *_, k, _ in parts[body]]
+        cs = [np.where(c >= 0, c, 0.0) for *_, c in parts[body]]
+        out += [np.stack(ms), np.concatenate([vec(b) for _, _, b, _, _, _ in parts[body]]),
+                np.concatenate([vec(n) for _, _, _, n, _, _ in parts[body]]), np.stack(ks), np.stack(cs)]
+    return tuple(out)
 
 
 def _controller(design: Design, g, shape, _check):

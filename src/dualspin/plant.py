@@ -22,25 +22,36 @@ __all__ = ["MODELS", "plant_params", "stiffness_polynomials", "plant_tf", "eq6_t
            "eq24_tf", "state_space", "state_names", "dipoles"]
 
 
+def _damper_arrays(dampers) -> tuple:
+    """(mass, position, axis, stiffness, damping) of ``dampers`` with a leading axis over them
+    (position and axis (d, 3)), or five None."""
+    if not dampers:
+        return (None,) * 5
+    f = np.array
+    return (f([d.mass for d in dampers]), f([d.position for d in dampers]), f([d.axis for d in dampers]),
+            f([d.stiffness for d in dampers]), f([d.damping for d in dampers]))
+
+
 def plant_params(vehicle: DualSpinVehicle, passive: bool = True) -> PlantParams:
-    """The :class:`PlantParams` of one vehicle (0-d arrays; the damper's with a leading axis of one).
+    """The :class:`PlantParams` of one vehicle (0-d arrays; the dampers' with a leading axis over them,
+    payload and rotor dampers apart, each in the order of ``vehicle.dampers``).
 
     ``passive``: with the passive dissipation, the equivalent damping of ``[passive]`` and the
-    ``[damper]`` degree of freedom; without it the damper is locked at rest (its mass stays in the
-    inertias), see :meth:`~dualspin.core.plant.PlantParams.without_dissipation`.
+    dampers' degrees of freedom; without it every damper is locked at rest (its mass stays in the
+    inertias, a rotor damper's averaged over a revolution), see
+    :meth:`~dualspin.core.plant.PlantParams.without_dissipation`.
     """
     v = vehicle
     nut = v.has_nutation
     sig = v.passive.rate if (passive and v.passive and nut) else 0.0
     f = np.array
     m = v.flex_modes
-    dm = v.damper if (passive and nut) else None
-    damper = ((f([dm.mass]), f([dm.position]), f([dm.axis]), f([dm.stiffness]), f([dm.damping]))
-              if dm is not None else (None,) * 5)
+    on = passive and nut
     return PlantParams(nut, f(v.Izz_payload), f(v.Ixx if nut else np.nan), f(v.Iyy if nut else np.nan),
                        f(v.Ixz_payload), f(v.rotor_momentum), f(sig),
                        f([x.effective_inertia for x in m], float), f([x.zeta for x in m], float),
-                       f([x.omega for x in m], float), *damper)
+                       f([x.omega for x in m], float), *_damper_arrays(v.payload_dampers if on else ()),
+                       *_damper_arrays(v.rotor_dampers if on else ()), f(v.spin_rate) if nut else None)
 
 
 def stiffness_polynomials(vehicle: DualSpinVehicle, model: str = "coupled",
@@ -57,7 +68,7 @@ def plant_tf(vehicle: DualSpinVehicle, model: str = "coupled", passive: bool = T
     damper's degree of freedom (no dipole form); Eq. (24) is the paper's plant, without it."""
     import control
 
-    if model == "coupled" and passive and vehicle.damper is not None:
+    if model == "coupled" and passive and vehicle.payload_dampers:
         return control.tf(state_space(vehicle, passive=True))
     W, S = stiffness_polynomials(vehicle, model, passive)
     return control.tf(W, vehicle.Izz_payload * np.polymul([1.0, 0.0, 0.0], S))
@@ -104,9 +115,10 @@ def _need_nutation(vehicle):
 
 
 def state_names(vehicle: DualSpinVehicle, rotor: bool = False, passive: bool = True) -> list[str]:
-    """State order of :func:`state_space` (:func:`dualspin.core.plant.state_names`); the damper's
-    displacement ``u0`` and rate ``u0_dot`` with ``passive`` (a locked damper has no state)."""
-    nd = 1 if (passive and vehicle.damper is not None and vehicle.has_nutation) else 0
+    """State order of :func:`state_space` (:func:`dualspin.core.plant.state_names`); each payload
+    damper's displacement ``u{j}`` and rate ``u{j}_dot`` with ``passive`` (a locked damper has no
+    state). Rotor dampers are not in this time-invariant model (:func:`periodic_state_space`)."""
+    nd = len(vehicle.payload_dampers) if (passive and vehicle.has_nutation) else 0
     names = core_plant.state_names(vehicle.has_nutation, len(vehicle.flex_modes), nd)
     return names + (["omega_s"] if rotor and vehicle.has_nutation else [])
 
@@ -131,7 +143,7 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
     """
     import control
 
-    A, B, iz = state_matrices(plant_params(vehicle, passive))
+    A, B, iz = state_matrices(plant_params(vehicle, passive).without_rotor_dampers())
     B = B[:, None]
     names = state_names(vehicle, passive=passive)
     C = np.zeros((1, len(names)))
@@ -142,3 +154,13 @@ def state_space(vehicle: DualSpinVehicle, passive: bool = True, rotor: bool = Fa
         C = np.pad(C, ((0, 0), (0, 1)))
         names = names + ["omega_s"]
     return control.ss(A, B, C, 0, states=names, inputs=["T_z"], outputs=["theta_z"])
+
+
+def periodic_state_space(vehicle: DualSpinVehicle, t) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """A(t), B(t) (stacked over ``t``, s) and the state names of the plant linearised about the
+    nominal motion with every damper, payload and rotor (:func:`dualspin.core.plant.periodic_matrices`:
+    periodic at the relative spin rate when a rotor damper is present), input T_z."""
+    A, B, _ = core_plant.periodic_matrices(plant_params(vehicle), np.asarray(t, float))
+    nr = len(vehicle.rotor_dampers)
+    names = state_names(vehicle) + core_plant.rotor_state_names(nr)
+    return A, B, names

@@ -506,13 +506,11 @@ def _inertia(sim, vehicle):
 
 
 def cone_angle_deg(sim, J) -> np.ndarray:
-    """Nutation cone half-angle (deg): between the angular momentum and the payload spin axis,
-    atan(h_T / h_z), with h_T = |(J ω)_xy| the transverse momentum in the payload frame and
-    h_z = sqrt(|H|² - h_T²) from the simulated inertial momentum |H|."""
-    hb = sim.omega @ np.asarray(J, float).T
-    hT = np.hypot(hb[:, 0], hb[:, 1])
-    H = np.linalg.norm(sim.momentum, axis=1)
-    return np.degrees(np.arctan2(hT, np.sqrt(np.maximum(H * H - hT * hT, 0.0))))
+    """Nutation cone half-angle (deg) of a simulation: :func:`dualspin.simulate.cone_angle_deg` (the one
+    definition) of its rates and momentum with the inertia matrix ``J``."""
+    from .simulate import cone_angle_deg as cone
+
+    return cone(sim.omega, sim.momentum, J)
 
 
 def _period(sim) -> float | None:
@@ -619,6 +617,58 @@ def transient_figure(sim, title: str | None = None, analysis=None, *, display=No
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     _set_title(axes[0], _sim_title(sim, title), fontsize=10)
+    fig.align_ylabels(axes)
+    return fig
+
+
+def acquisition_figure(acq, title: str | None = None):
+    """The despin acquisition (:class:`dualspin.scenario.AcquisitionResult`): payload spin rate omega_z,
+    rotor rate, nutation cone half-angle, motor torque (applied; commanded dashed, clipped to the plot)
+    and the pointing error after the hand-over, against time, the hand-over marked."""
+    sim = acq.sim
+    t = sim.t
+    th = acq.despin_time_s
+    panels = ["payload", "rotor", "cone", "torque"] + (["pointing"] if th is not None else [])
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.7 * len(panels) + 0.9), sharex=True,
+                             layout="constrained")
+    axes = np.atleast_1d(axes)
+    lim = sim.torque_limit
+    for ax, p in zip(axes, panels):
+        if p == "payload":
+            ax.plot(t, np.degrees(sim.omega[:, 2]), color="C0", lw=1.2, label=r"$\omega_z$")
+            ax.axhline(math.degrees(acq.handover_rate), color="0.4", ls=":", lw=1.0,
+                       label=f"hand-over rate {math.degrees(acq.handover_rate):.3g} deg/s")
+            ax.set_ylabel("payload spin rate [deg/s]")
+        elif p == "rotor":
+            ax.plot(t, sim.rotor_rate * 60 / (2 * math.pi), color="C5", lw=1.2)
+            ax.set_ylabel("rotor rate [rpm]")
+            ax.ticklabel_format(axis="y", useOffset=False)
+        elif p == "cone":
+            ax.plot(t, sim.cone_angle_deg, color="C4", lw=1.0)
+            ax.set_ylabel("cone half-angle [deg]")
+            ax.set_ylim(bottom=0)
+        elif p == "torque":
+            ax.plot(t, sim.commanded_torque, color="0.55", ls="--", lw=0.8, label="commanded")
+            ax.plot(t, sim.torque, color="C3", lw=1.0, label="applied")
+            if math.isfinite(lim):
+                for sgn in (1, -1):
+                    ax.axhline(sgn * lim, color="k", ls=":", lw=0.8)
+                ax.set_ylim(-1.6 * lim, 1.6 * lim)
+            ax.set_ylabel("motor torque [N m]")
+        elif p == "pointing":
+            j = acq.handover_index
+            ax.plot(t[j:], acq.pointing_error_deg, color="C2", lw=1.0)
+            ax.set_ylabel("pointing error [deg]")
+        if th is not None:
+            ax.axvline(th, color="tab:green", ls="--", lw=1.0, label=f"hand-over t = {th:.4g} s"
+                       if p == "payload" else None)
+        if p in ("payload", "torque"):
+            ax.legend(fontsize=8, loc="upper right")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    words = "despin acquisition (nonlinear model)"
+    _set_title(axes[0], (f"{title} (nonlinear model)" if "acquisition" in title.lower() else f"{title}: {words}")
+               if title else words.capitalize(), fontsize=10)
     fig.align_ylabels(axes)
     return fig
 

@@ -100,12 +100,14 @@ def _vehicle_rows(design, D) -> list:
                      f"δ² {t(p + 'effective_inertia', m.effective_inertia)}, ρ {_num(rho, '{:.4g}')}, "
                      f"ζ_s {_num(m.zeta, '{:.4g}')}"])
     if v.passive:
-        rows.append([D.label("passive.time_constant", unit=False), t("passive.time_constant", v.passive.time_constant), ""])
-    if v.damper:
-        dm = v.damper
-        rows.append(["damper", t("damper.mass", dm.mass),
-                     f"at {t('damper.position', dm.position)} along {tuple(round(x, 4) for x in dm.axis)}, "
-                     f"k {t('damper.stiffness', dm.stiffness)}, c {t('damper.damping', dm.damping)}"])
+        for k in ("time_constant", "payload_time_constant", "rotor_time_constant"):
+            if getattr(v.passive, k) is not None:
+                rows.append([D.label("passive." + k, unit=False), t("passive." + k, getattr(v.passive, k)), ""])
+    for i, dm in enumerate(v.dampers):
+        p = "damper." if (len(v.dampers) == 1 and "damper" in design.raw) else f"dampers.{i}."
+        rows.append([f"damper {i} ({dm.body})", t(p + "mass", dm.mass),
+                     f"at {t(p + 'position', dm.position)} along {tuple(round(x, 4) for x in dm.axis)}, "
+                     f"k {t(p + 'stiffness', dm.stiffness)}, c {t(p + 'damping', dm.damping)}"])
     return [[html.escape(r[0])] + r[1:] for r in rows]
 
 
@@ -238,7 +240,7 @@ def render_html(review, progress=None, display=None) -> str:
                   if d.controller.sampling is not None else "")
     for key, sw in review.sweeps.items():
         if key == "spin":
-            net = d.vehicle.passive is not None or d.vehicle.damper is not None
+            net = d.vehicle.passive is not None or bool(d.vehicle.dampers)
             fig = plots.sweep_figure(sw, "nutation.damping_ratio_net_exact",
                                      title="Nutation damping vs spin rate (Fig. 6)",
                                      extra=["nutation.damping_ratio_exact"] if net else (), display=D,

@@ -28,11 +28,29 @@ Per mode, side by side:
 * ``loop_rate_per_s``: the loop's contribution to the decay rate, -(Re s_net -
   Re s_open), with s_open the mode's root with the loop open; positive means
   the loop damps the mode. The verdict's ``loop_effect`` is its sign.
+* **Rotor dampers** make the linear model periodic at the relative spin rate
+  (:func:`~dualspin.core.plant.periodic_matrices`): the nutation's net and loop-open roots
+  are then the Floquet exponents of the periodic model (:mod:`dualspin.core.floquet`),
+  continued from the time-invariant roots without the rotor dampers (their mass averaged
+  over a revolution in the inertias); ``floquet_period_s`` is the period (NaN where the
+  root is an eigenvalue) and ``floquet_error_per_s`` the estimated error of the exponent.
+  The loop-only columns lock every damper (the time-invariant model) and the flexible
+  modes keep the time-invariant roots: the rotor dampers reach the payload's spin axis
+  only through Ixz and the nutation.
+* Energy sink (nutation, :func:`~dualspin.core.closedform.energy_sink_terms`, dampers on
+  either body): ``energy_sink_tau_s``, ``energy_sink_coupling``, the bodies' shares
+  ``energy_sink_payload_rate_per_s`` / ``energy_sink_rotor_rate_per_s`` (signed; 0 without
+  a damper on that body), and with exact roots the loop-open check:
+  ``energy_sink_exact_rate_per_s`` = -(Re s_open(dampers) - Re s_open(no dissipation)),
+  the dampers' exact loop-open contribution (passive time constants off), and
+  ``energy_sink_first_order_error`` = (the loop-open estimate - it) / |it|. All NaN without
+  a damper.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -42,6 +60,7 @@ from .core.solve import (
     closed_forms,
     damping_ratio_of_root,
     exact_roots,
+    nutation_energy_sink,
     open_loop_roots,
     repeated_modes,
     tau_of_root,
@@ -241,7 +260,8 @@ def verdict(d: dict, coupling_key: str, gain_slope: float | None = None,
 
 # --- evaluating a batch ---------------------------------------------------------------------------
 
-def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, net_only: bool = False):
+def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, net_only: bool = False,
+                   floquet: dict | None = None):
     """The results table of the batch ``b``: closed forms, and with ``exact`` the exact loop-only,
     net and loop-open roots. Returns ``(columns, roots)`` with ``roots`` = (loop, net) lists of
     :class:`~dualspin.core.solve.RootArrays` (None without ``exact``; net is None without passive
@@ -249,6 +269,9 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
     (:func:`~dualspin.core.solve.closed_loop_eigenvalues`, an eigenvalue problem per point: for single
     designs); with them each root's separation from the other closed-loop roots is reported. ``net_only`` solves the net roots alone
     (the columns ``*_net_exact*`` and ``stable``: what an optimiser needs, a third of the work).
+    With rotor dampers the nutation's net and loop-open roots are Floquet exponents (module
+    docstring); ``floquet``, a dict, receives their :class:`~dualspin.core.floquet.FloquetRoots`
+    (``"net"``, ``"open"``: every exponent of the model, its largest multiplier).
 
     Examples
     --------
@@ -262,14 +285,103 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
     b, group = repeated_modes(b)
     modes = closed_forms(b)
     groups = {f"flex_modes.{i}.repeated_group": g for i, g in enumerate(group)}
+    sink = _energy_sink(b, modes)
+    rotor = b.plant.nutation and b.plant.has_rotor_damper
     if not exact:
-        return {**mode_table(modes), **groups}, None
+        return {**mode_table(modes), **groups, **sink}, None
     if net_only:
         net = exact_roots(b, modes, passive=True)
-        return {**mode_table(modes, None, net), **groups}, (None, net)
+        fl = _floquet_net(b, net, floquet) if rotor else None
+        return {**mode_table(modes, None, net), **groups, **sink, **_floquet_columns(b, fl)}, (None, net)
     eig_loop, eig_net = eigenvalues if eigenvalues is not None else (None, None)
     loop = exact_roots(b, modes, passive=False, eigenvalues=eig_loop)
     net = exact_roots(b, modes, passive=True, eigenvalues=eig_net) if b.has_passive else None
     opened = open_loop_roots(b, modes, passive=True)
+    fl = None
+    if rotor:
+        fl = _floquet_net(b, net, floquet)
+        from .core import floquet as fq
+        fo = fq.exponents(b, opened[0], loop=False)
+        opened = [fo.root] + list(opened[1:])
+        if floquet is not None:
+            floquet["open"] = fo
+    if b.plant.nutation:
+        nan = np.full(b.n, np.nan)
+        sink.update(_sink_check(b, modes, opened[0]) if (b.plant.has_damper or rotor) else
+                    {"nutation.energy_sink_exact_rate_per_s": nan, "nutation.energy_sink_first_order_error": nan})
     e24 = exact_roots(b, modes, model="eq24") if eq24 else None
-    return {**mode_table(modes, loop, net, opened, e24), **groups}, (loop, net)
+    return {**mode_table(modes, loop, net, opened, e24), **groups, **sink, **_floquet_columns(b, fl)}, (loop, net)
+
+
+# --- dampers on both bodies: energy sink and Floquet exponents -----------------------------------
+
+def _energy_sink(b, modes) -> dict:
+    """The nutation's energy-sink columns for dampers on either body (module docstring), read from
+    the nutation mode (:func:`dualspin.core.solve.nutation_energy_sink`, the one computation)."""
+    p = b.plant
+    if not p.nutation:
+        return {}
+    nan = np.full(b.n, np.nan)
+    m = modes[0]
+    return {"nutation.energy_sink_payload_rate_per_s": nan if m.sink_payload_rate is None else m.sink_payload_rate,
+            "nutation.energy_sink_rotor_rate_per_s": nan if m.sink_rotor_rate is None else m.sink_rotor_rate}
+
+
+def _sink_check(b, modes, s_open) -> dict:
+    """The energy sink's first-order error with the loop open: its loop-open estimate (H = 0) against
+    the dampers' exact loop-open contribution -(Re s_open(dampers, sigma = 0) - Re s_open(none))."""
+    p = b.plant
+    free = open_loop_roots(b, modes, passive=False)[0]              # no sigma, dampers locked
+    if np.any(np.asarray(p.sigma) != 0):                             # the dampers alone: sigma off
+        b0 = replace(b, plant=p._replace(sigma=np.zeros_like(np.asarray(p.sigma, float))))
+        s_open = open_loop_roots(b0, modes, passive=True)[0]
+        if p.has_rotor_damper:
+            from .core import floquet as fq
+            s_open = fq.exponents(b0, s_open, loop=False).root
+    exact = -(np.real(s_open) - np.real(free))
+    tau_open = nutation_energy_sink(p, 0.0, b.n)[0]                  # the estimate with the loop open (H = 0)
+    with np.errstate(divide="ignore"):
+        est = 1.0 / tau_open
+    with np.errstate(divide="ignore", invalid="ignore"):
+        err = (est - exact) / np.abs(exact)
+    return {"nutation.energy_sink_exact_rate_per_s": np.broadcast_to(exact, (b.n,)),
+            "nutation.energy_sink_first_order_error": np.broadcast_to(err, (b.n,))}
+
+
+def _floquet_net(b, net, out):
+    """The nutation's net root replaced by its Floquet exponent (rotor dampers), in place; the
+    :class:`~dualspin.core.floquet.FloquetRoots` (also ``out["net"]`` when ``out`` is a dict)."""
+    from .core import floquet as fq
+
+    fr = fq.exponents(b, net[0].root, loop=True)
+    sep = _floquet_separation(fr)
+    net[0] = replace(net[0], root=fr.root, separation=sep if net[0].separation is not None else None,
+                     eigen_mismatch=np.zeros(b.n) if net[0].eigen_mismatch is not None else None)
+    if out is not None:
+        out["net"] = fr
+    return fr
+
+
+def _floquet_separation(fr) -> np.ndarray:
+    """Distance from each Floquet root to the nearest other exponent of its model (on the branch
+    nearest it, its own conjugate excluded) / |root|."""
+    T = fr.period[:, None]
+    mu = fr.root[:, None]
+    cand = fr.exponents + 2j * np.pi / T * np.round((mu.imag - fr.exponents.imag) * T / (2 * np.pi))
+    d = np.abs(cand - mu)
+    d[np.arange(d.shape[0]), np.argmin(d, axis=1)] = np.inf
+    conj = fr.exponents.conj()
+    candc = conj + 2j * np.pi / T * np.round((mu.imag - conj.imag) * T / (2 * np.pi))
+    d[np.abs(candc - mu) <= 1e-9 * np.abs(mu)] = np.inf
+    return np.min(d, axis=1) / np.abs(fr.root)
+
+
+def _floquet_columns(b, fr) -> dict:
+    """``nutation.floquet_period_s`` and ``nutation.floquet_error_per_s`` (NaN: an eigenvalue)."""
+    if not b.plant.nutation:
+        return {}
+    nan = np.full(b.n, np.nan)
+    if fr is None:
+        return {"nutation.floquet_period_s": nan, "nutation.floquet_error_per_s": nan}
+    return {"nutation.floquet_period_s": np.asarray(fr.period, float),
+            "nutation.floquet_error_per_s": np.asarray(fr.error, float)}

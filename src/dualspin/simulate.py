@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.linalg import expm
 
+from .analysis import DEFAULT_NUTATION_RATE
 from .config import Design
 from .core.charfn import Batch
 from .core import solve
@@ -38,7 +39,6 @@ from .params import one_point
 from .plant import state_names
 
 MODELS = ("linear", "nonlinear")
-DEFAULT_NUTATION_RATE = 0.005      # rad/s, the issue's initial transverse rate
 DEFAULT_MODE_AMPLITUDE = 1e-3      # initial modal coordinate q (sqrt(kg m^2) rad)
 
 
@@ -103,6 +103,58 @@ class SimResult:
     fits: dict = field(default_factory=dict)            # every fit attempted, by mode name (ok or not)
     fit_failures: dict = field(default_factory=dict)    # mode name -> why it could not be fitted
     reference: "Reference | None" = None                # the exact roots of the model simulated
+    commanded: np.ndarray | None = None   # commanded torque T_c (N m); None: the applied torque (ideal motor)
+    torque_limit: float = math.inf        # motor.torque_limit (N m) the commanded torque is measured against
+    J: np.ndarray | None = None           # payload-frame inertia matrix (kg m^2) of the cone angle
+    momentum_body: np.ndarray | None = None   # (N, 3) angular momentum in payload-frame components (nonlinear)
+
+    @property
+    def commanded_torque(self) -> np.ndarray:
+        """The commanded torque T_c (N m): the loop's output before the motor (the applied torque
+        ``torque`` with an ideal motor)."""
+        return self.torque if self.commanded is None else self.commanded
+
+    @property
+    def saturation_time_s(self) -> float:
+        """Time (s) with |T_c| > ``torque_limit``: samples saturated times the sample interval."""
+        if not math.isfinite(self.torque_limit) or self.t.size < 2:
+            return 0.0
+        dt = np.diff(self.t)
+        return float(np.sum(dt[np.abs(self.commanded_torque[:-1]) > self.torque_limit]))
+
+    @property
+    def peak_motor_torque(self) -> float:
+        """Largest |applied motor torque| on the payload (N m)."""
+        return float(np.max(np.abs(self.torque))) if self.torque.size else 0.0
+
+    @property
+    def rms_motor_torque(self) -> float:
+        """Root mean square of the applied motor torque over the run (N m; trapezoidal time mean)."""
+        if self.t.size < 2:
+            return float(np.abs(self.torque[0])) if self.torque.size else 0.0
+        sq = self.torque ** 2
+        return float(np.sqrt(np.sum(0.5 * (sq[1:] + sq[:-1]) * np.diff(self.t)) / (self.t[-1] - self.t[0])))
+
+    @property
+    def cone_angle_deg(self) -> np.ndarray | None:
+        """Nutation cone half-angle history (deg): :func:`dualspin.core.attitude.cone_angle` of the
+        payload-frame momentum where the run holds it (nonlinear: every share of H, the time-domain
+        Monte Carlo's definition), else :func:`cone_angle_deg` of the rates and |H|; None without
+        nutation or inertia."""
+        if not self.has_nutation:
+            return None
+        if self.momentum_body is not None:
+            from .core.attitude import cone_angle
+            return np.degrees(cone_angle(self.momentum_body))
+        if self.J is None:
+            return None
+        return cone_angle_deg(self.omega, self.momentum, self.J)
+
+    @property
+    def peak_cone_angle_deg(self) -> float | None:
+        """Largest nutation cone half-angle of the run (deg)."""
+        c = self.cone_angle_deg
+        return float(np.max(c)) if c is not None and c.size else None
 
     @property
     def momentum_drift(self) -> float:
@@ -133,6 +185,10 @@ class SimResult:
             "flex_fits": [f.to_dict() if f is not None else None for f in fits],
             "reference": self.reference.compare(self) if self.reference is not None else None,
             "momentum_drift": self.momentum_drift,
+            "peak_cone_angle_deg": self.peak_cone_angle_deg,
+            "peak_motor_torque_n_m": self.peak_motor_torque,
+            "rms_motor_torque_n_m": self.rms_motor_torque,
+            "saturation_time_s": self.saturation_time_s,
             "warnings": self.warnings,
         }
 
@@ -142,6 +198,8 @@ class SimResult:
         if self.has_nutation:
             out.update({"omega_x_rad_s": self.omega[:, 0], "omega_y_rad_s": self.omega[:, 1]})
         out.update({"omega_z_rad_s": self.omega[:, 2], "azimuth_rad": self.azimuth, "torque_N_m": self.torque})
+        if self.commanded is not None:
+            out["commanded_torque_N_m"] = self.commanded
         if self.has_nutation:
             out["rotor_rate_rad_s"] = self.rotor_rate
         for i in range(self.modal.shape[1]):
@@ -153,12 +211,40 @@ class SimResult:
         return out
 
 
+def cone_angle_deg(omega, momentum, J) -> np.ndarray:
+    """Nutation cone half-angle (deg): the angle between the angular momentum and the payload spin
+    (z) axis, atan(h_T / h_z), with h_T = |(J omega)_xy| the transverse momentum in the payload frame
+    and h_z = sqrt(|H|^2 - h_T^2) from the inertial momentum |H|: the angle of
+    :func:`dualspin.core.attitude.cone_angle` (the one definition) of a run whose record holds the
+    rates and the inertial momentum (figures, ``peak_cone_angle_deg`` of simulate and acquisition).
+
+    Parameters
+    ----------
+    omega : array_like (N, 3)
+        Payload body rates (rad/s).
+    momentum : array_like (N, 3)
+        Inertial angular momentum (N m s), any frame (only its magnitude enters).
+    J : array_like (3, 3)
+        Payload-frame inertia matrix of the transverse momentum (kg m^2).
+
+    Returns
+    -------
+    ndarray (N,)
+    """
+    from .core.attitude import cone_angle
+
+    hb = np.asarray(omega, float) @ np.asarray(J, float).T
+    hT2 = hb[:, 0] ** 2 + hb[:, 1] ** 2
+    H2 = np.sum(np.asarray(momentum, float) ** 2, axis=1)
+    hb[:, 2] = np.sqrt(np.maximum(H2 - hT2, 0.0))
+    return np.degrees(cone_angle(hb))
+
+
 def _grid(design: Design, opt: SimOptions, eig: np.ndarray) -> np.ndarray:
     v = design.vehicle
     freqs = ([abs(v.s_o)] if v.has_nutation else []) + [m.omega / math.sqrt(1 - rho)
                                                        for m, rho in zip(v.flex_modes, v.rhos)]
-    if v.damper is not None:
-        freqs.append(v.damper.frequency)
+    freqs += [dm.frequency for dm in v.dampers]
     w_max = max(freqs) if freqs else 1.0
     dt = 2 * math.pi / w_max / opt.samples_per_period
     dur = opt.duration
@@ -176,6 +262,20 @@ def _grid(design: Design, opt: SimOptions, eig: np.ndarray) -> np.ndarray:
     return np.linspace(0.0, dur, n + 1)
 
 
+def sensor_grid(t: np.ndarray, sample_time: float) -> tuple[np.ndarray, int]:
+    """The output grid ``t`` refined so that the sensor's sample instants lie on it: step
+    sample_time / every (every = the smallest integer making it no longer than t's step), the same
+    end or just past it. Returns (grid, every)."""
+    dt0 = float(t[1] - t[0])
+    every = max(int(math.ceil(sample_time / dt0 - 1e-9)), 1)
+    dt = sample_time / every
+    n = int(math.ceil(float(t[-1]) / dt - 1e-9))
+    if n > 20_000_000:
+        raise ConfigError(f"{n} output samples: the duration is absurd for sensor.sample_time {sample_time:g} s",
+                          "--duration")
+    return np.arange(n + 1) * dt, every
+
+
 def _warn_sensor(design: Design, opt: SimOptions) -> list:
     v = design.vehicle
     if not v.has_nutation or opt.nutation_rate == 0:
@@ -188,6 +288,37 @@ def _warn_sensor(design: Design, opt: SimOptions) -> list:
         warnings.warn(msg, SensorModelWarning, stacklevel=3)
         return [msg]
     return []
+
+
+def _saturation_note(res: SimResult, motor_simulated: bool) -> str:
+    """The warning of a run whose commanded torque exceeded the motor's limit."""
+    lim = f"motor.torque_limit = {res.torque_limit:.4g} N m"
+    if motor_simulated:
+        return (f"the motor saturated for {res.saturation_time_s:.4g} s (|commanded torque| > {lim}): the "
+                "reference (the exact root of the linear loop) does not apply while saturated; the fitted decay "
+                "is the simulation's")
+    return (f"the ideal loop's torque exceeds {lim} for {res.saturation_time_s:.4g} s: the motor would saturate "
+            "and the reference does not apply then; --model nonlinear simulates the saturated decay")
+
+
+class HardwareModelWarning(UserWarning):
+    """The model simulated leaves the motor or the sensor out (the linear model takes them as ideal)."""
+
+
+def _warn_hardware(design: Design, opt: SimOptions) -> list:
+    """The warning of a linear run of a design with a non-ideal ``[motor]`` or ``[sensor]``: the linear
+    model (and a single-axis body's, which is linear) takes both as ideal."""
+    m, sn = design.motor, design.sensor
+    parts = ([] if m is None or m.is_ideal else ["[motor] (torque and slew-rate limits, lag, friction)"]) + \
+        ([] if sn is None or sn.is_ideal else ["[sensor] (sampling, noise, quantization, bias)"])
+    if not parts or (opt.model == "nonlinear" and design.vehicle.has_nutation):
+        return []
+    msg = (f"the linear model takes the motor and sensor as ideal: {' and '.join(parts)} left out"
+           + (" (--model nonlinear simulates them)" if design.vehicle.has_nutation else
+              " (a single-axis body is simulated by the linear model only)")
+           + "; saturation_time_s is the time the ideal loop's torque exceeds the limit")
+    warnings.warn(msg, HardwareModelWarning, stacklevel=3)
+    return [msg]
 
 
 def _fit_start(eig: np.ndarray, mode_roots: list[complex], t_end: float) -> float:
@@ -358,7 +489,8 @@ def _end_at_divergence(res: SimResult) -> None:
     if not bad.any():
         return
     j = max(int(np.argmax(bad)), 2)
-    for name in ("t", "omega", "azimuth", "torque", "rotor_rate", "modal", "momentum", "damper"):
+    for name in ("t", "omega", "azimuth", "torque", "rotor_rate", "modal", "momentum", "damper", "commanded",
+                 "momentum_body"):
         a = getattr(res, name)
         if a is not None:
             setattr(res, name, a[:j])
@@ -387,7 +519,7 @@ def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> S
     """
     opt.validate()
     v, c = design.vehicle, design.controller
-    warn = _warn_sensor(design, opt)
+    warn = _warn_sensor(design, opt) + _warn_hardware(design, opt)
     b = one_point(v, c)
     eig = closed_loop_eigenvalues(b, passive=True)[0]
     t = _grid(design, opt, eig)
@@ -399,11 +531,19 @@ def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> S
         res = _linear(design, b, t, opt)
         res.model = opt.model if v.has_nutation else f"{opt.model} (a single-axis body is linear)"
     else:
-        res = _nonlinear(design, b, t, opt)
+        every = 0
+        if design.sensor is not None and design.sensor.sampled:
+            t, every = sensor_grid(t, design.sensor.sample_time)
+        res = _nonlinear(design, b, t, opt, every=every)
     res.warnings = warn + res.warnings
+    res.J = np.asarray(v.inertia_matrix(), float) if v.has_nutation else None
+    if design.motor is not None:
+        res.torque_limit = design.motor.torque_limit
     _end_at_divergence(res)
     ref = exact_reference(design, opt, analysis)
     res.reference = ref
+    if res.saturation_time_s > 0:
+        res.warnings.append(_saturation_note(res, motor_simulated=opt.model == "nonlinear" and v.has_nutation))
     t0 = _fit_start(ref.all_roots, list(ref.roots.values()), float(t[-1]))
     noise = fit_noise(opt)
     signals = ([("nutation", res.omega[:, 0])] if v.has_nutation else []) + \
@@ -566,34 +706,78 @@ def _sampled(design: Design, opt: SimOptions, duration: float) -> SimResult:
     return r
 
 
-def _nonlinear_params(design: Design, b: Batch, controller_on: bool):
-    """The core's :class:`~dualspin.core.nonlinear.Params` of ``design`` (plain floats and arrays)."""
+def damper_rows(vehicle) -> np.ndarray | None:
+    """The dampers of ``vehicle`` as the core's array (:func:`damper_array`); None without one."""
+    return damper_array(vehicle.dampers)
+
+
+def damper_array(dampers) -> np.ndarray | None:
+    """Dampers as the core's array (nd, 10): rows [body (0 payload, 1 rotor), mass, position (3),
+    axis (3), stiffness, damping] (:func:`dualspin.core.nonlinear.pack`); None for none. The rigid
+    inertias handed with it subtract each damper's :meth:`~dualspin.vehicle.Damper.inertia_at_rest`
+    (and a rotor damper's :meth:`~dualspin.vehicle.Damper.spin_inertia` from Izz_rotor)."""
+    if not dampers:
+        return None
+    return np.array([[1.0 if d.on_rotor else 0.0, d.mass, *d.position, *d.axis, d.stiffness, d.damping]
+                     for d in dampers], dtype=np.float64)
+
+
+def hardware_arguments(design: Design) -> dict:
+    """The motor and sensor-bias keyword arguments of :func:`dualspin.core.nonlinear.pack` for
+    ``design`` (empty for ideal parts, so that a run without ``[motor]``/``[sensor]`` is today's)."""
+    out = {}
+    if design.motor is not None and not design.motor.is_ideal:
+        out["motor"] = design.motor.core()
+    if design.sensor is not None and design.sensor.bias != 0:
+        out["sensor_bias"] = design.sensor.bias
+    return out
+
+
+def _nonlinear_params(design: Design, b: Batch, controller_on: bool, rate_gain: float = 0.0,
+                      rate_target: float = 0.0, sensor_bias: float | None = None, pointing_loop: bool = True):
+    """The core's :class:`~dualspin.core.nonlinear.Params` of ``design`` (plain floats and arrays): the
+    dampers (both bodies), the motor and the sensor bias; ``rate_gain``/``rate_target`` the
+    acquisition rate loop (:mod:`dualspin.scenario`); ``sensor_bias`` overrides ``sensor.bias``;
+    ``pointing_loop`` False leaves the pointing controller (and its states) out altogether."""
     from .core import nonlinear as nl
 
     v = design.vehicle
-    Ac, Cc, Dc = controller_matrices(b)
-    dmp = v.damper
-    extra = {} if dmp is None else {
-        "damper_mass": dmp.mass, "damper_position": dmp.position, "damper_axis": dmp.axis,
-        "damper_stiffness": dmp.stiffness, "damper_damping": dmp.damping}
-    return nl.pack(np.array(v.inertia_matrix(rigid=True)), v.Izz_rotor,
+    if pointing_loop:
+        Ac, Cc, Dc = controller_matrices(b)
+    else:
+        Ac, Cc, Dc = np.zeros((1, 0, 0)), np.zeros((1, 0)), np.zeros(1)
+    extra = hardware_arguments(design)
+    if sensor_bias is not None:
+        extra["sensor_bias"] = float(sensor_bias)
+    if rate_gain:
+        extra.update(rate_gain=float(rate_gain), rate_target=float(rate_target))
+    rows = damper_rows(v)
+    if rows is not None:
+        extra["dampers"] = rows
+    return nl.pack(np.array(v.inertia_matrix(rigid=True)), v.rotor_inertia(rigid=True),
                    np.sqrt([md.effective_inertia for md in v.flex_modes]), [md.zeta for md in v.flex_modes],
                    [md.omega for md in v.flex_modes], Ac[0], Cc[0], float(Dc[0]), 1.0 if controller_on else 0.0,
                    v.passive.rate if v.passive else 0.0, **extra)
 
 
-def _nonlinear_result(model: str, t, Y, P, steps: int, notes: list) -> SimResult:
-    """SimResult of a nonlinear run: the states ``Y`` sliced by the parameters' state layout."""
+def _nonlinear_result(model: str, t, Y, P, steps: int, notes: list, loop_input=None) -> SimResult:
+    """SimResult of a nonlinear run: the states ``Y`` sliced by the parameters' state layout; the
+    applied torque T_z and, where it differs (a motor, a rate loop), the commanded T_c
+    (:func:`dualspin.core.nonlinear.series`; ``loop_input`` the held measurement of a sampled sensor)."""
     from .core import nonlinear as nl
 
     L = P.layout
-    S = nl.series(Y, P)
+    S = nl.series(Y, P, loop_input)
     damper = Y[:, L.damper_u] if L.has_damper else None
+    commanded = None if np.array_equal(S[:, 5], S[:, 3]) else S[:, 5]
     return SimResult(model, t, Y[:, L.span("omega")], S[:, 4], S[:, 3], Y[:, L.rotor_rate], Y[:, L.span("q")],
-                     S[:, :3], damper, None, steps=int(steps), has_nutation=True, warnings=notes)
+                     S[:, :3], damper, None, steps=int(steps), has_nutation=True, warnings=notes,
+                     commanded=commanded, momentum_body=nl._momentum(Y, P))
 
 
-def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None) -> SimResult:
+def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, controller_on: bool | None = None,
+               every: int = 0) -> SimResult:
+    """The nonlinear run on the grid ``t``; ``every`` > 0 samples the sensor every ``every`` output samples."""
     from .core import nonlinear as nl
 
     v = design.vehicle
@@ -604,15 +788,12 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
     y0[L.omega] = wx
     y0[L.rotor_rate] = v.spin_rate
     y0[L.span("q")] = q0
-    # inertial frame: Z along the initial angular momentum, X the projection of the payload x-axis
-    y0[L.quaternion] = 1.0
-    Hb = nl.momentum_body(y0, P)
-    z = Hb / np.linalg.norm(Hb)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    x /= np.linalg.norm(x)
-    R = np.vstack([x, np.cross(z, x), z])          # body -> inertial
-    y0[L.span("quaternion")] = _quaternion(R)
-    Y, steps, ok = nl.integrate_segments(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
+    set_inertial_frame(y0, P)
+    U = None
+    if every:
+        Y, steps, ok, _, U = integrate_run(y0, t, P, opt, every=every, sensor=design.sensor)
+    else:
+        Y, steps, ok = nl.integrate_segments(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
     notes = []
     if not ok:
         t = t[:Y.shape[0]]
@@ -620,7 +801,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
                "or --rtol/--atol are too tight for this duration); results end there")
         warnings.warn(msg, RuntimeWarning, stacklevel=3)
         notes.append(msg)
-    res = _nonlinear_result("nonlinear", t, Y, P, steps, notes)
+    res = _nonlinear_result("nonlinear", t, Y, P, steps, notes, U)
     res.params, res.state0 = P, y0
     return res
 
@@ -650,9 +831,15 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
     h0 = T / 4
     motion = lambda x: max(float(np.max(np.abs(x[L.span("omega")][:2]))), float(np.max(np.abs(x[L.span("q")]), initial=0.0)))  # noqa: E731
     size0 = max(motion(y), 1e-300)
+    sn = design.sensor          # sampled at the controller's sample time: psi_m = quantize(psi + bias + noise_k)
+    noise = sn.noise_samples(steps + 1) if sn is not None else None
+    commanded = np.zeros(steps + 1)
     for k in range(steps):
         psi = float(nl.azimuth(y, P))
+        if sn is not None:
+            psi = float(sn.measure(psi, noise[k]))
         u = -on * float((Cc @ xc)[0] + Dc[0, 0] * psi)
+        commanded[k] = u
         xc = Ac @ xc + Bc[:, 0] * psi
         for t0, t1, held in ((t[k], t[k] + td, u_prev), (t[k] + td, t[k + 1], u)):
             if t1 > t0:
@@ -676,7 +863,96 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
     res.torque = np.zeros(t.size)
     res.torque[:-1] = -v.Izz_rotor * np.diff(rotor) / T          # mean motor torque over each sample
     res.torque[-1] = res.torque[-2] if steps else 0.0
+    if design.motor is not None:          # the held command (the loop's output) beside the mean applied torque
+        res.commanded = commanded[:t.size]
+        res.commanded[-1] = res.commanded[-2] if t.size > 1 else 0.0
     return res
+
+
+def integrate_run(y0, t, P, opt: SimOptions, stop=None, every: int = 0, sensor=None, seconds: float | None = None):
+    """The nonlinear model integrated on the output grid ``t`` in segments of about ``seconds`` of wall
+    time (:func:`dualspin.core.nonlinear.integrate_segments`: Ctrl-C is seen between segments), with a
+    sampled sensor (``every`` > 0: sampled at t[0], t[every], ..., :func:`~dualspin.core.nonlinear.integrate_sensed`,
+    segments cut at sample instants, the noise :meth:`dualspin.hardware.Sensor.noise_samples`) and an
+    optional ``stop(Y) -> bool array``: the run ends after the segment holding the first sample where it holds.
+
+    Returns
+    -------
+    Y : ndarray
+        The samples reached (all of ``t``, or up to the end of the stopping segment).
+    steps : int
+    ok : bool
+        False when the integrator failed (Y ends at the last sample reached).
+    j : int or None
+        Index of the first sample where ``stop`` holds (None: never, or no ``stop``).
+    loop_input : ndarray or None
+        With a sampled sensor, the controller's held input at each sample of Y (for
+        :func:`dualspin.core.nonlinear.series`); else None.
+    """
+    import time
+
+    from .core import nonlinear as nl
+
+    seconds = nl.SEGMENT_SECONDS if seconds is None else seconds
+    n = t.size
+    Y = np.empty((n, np.asarray(y0).size))
+    Y[0] = y0
+    U = np.zeros(n) if every else None
+    cut = (lambda m: None) if U is None else (lambda m: U[:m])      # noqa: E731
+    if stop is not None and stop(Y[:1])[0]:
+        return Y[:1], 0, True, 0, cut(1)
+    noise = quant = None
+    if every:
+        noise = np.ascontiguousarray(sensor.noise_samples((n - 1) // every + 2), dtype=np.float64)
+        quant = float(sensor.quantization)
+    j, k, h, steps, y = 0, 16, (t[1] - t[0]) / 4 if n > 1 else 1.0, 0, np.asarray(y0, float)
+    while j < n - 1:
+        hi = min(j + k, n - 1)
+        if every:
+            hi = min(j + max((hi - j) // every, 1) * every, n - 1)
+        start = time.perf_counter()
+        try:
+            if every:
+                m = j // every
+                seg, used, ok, h, u = nl.integrate_sensed(y, t[j:hi + 1], P, opt.rtol, opt.atol, h,
+                                                           opt.max_steps - steps, every,
+                                                           noise[m:m + (hi - j) // every + 1], quant)
+                U[j:j + u.size] = u
+            else:
+                seg, used, ok, h = nl.integrate(y, t[j:hi + 1], P, opt.rtol, opt.atol, h, opt.max_steps - steps)
+        except np.linalg.LinAlgError:      # the state stopped being finite inside a step (a divergence)
+            return Y[:j + 1], steps, False, None, cut(j + 1)
+        except SystemError as e:           # Ctrl-C / SIGTERM while the compiled loop ran
+            if isinstance(e.__cause__, KeyboardInterrupt):
+                raise e.__cause__ from None
+            raise
+        took = time.perf_counter() - start
+        steps += used
+        Y[j + 1:j + seg.shape[0]] = seg[1:]
+        if not ok:
+            return Y[:j + seg.shape[0]], steps, False, None, cut(j + seg.shape[0])
+        if stop is not None:
+            hit = np.flatnonzero(stop(Y[j + 1:hi + 1]))
+            if hit.size:
+                return Y[:hi + 1], steps, True, j + 1 + int(hit[0]), cut(hi + 1)
+        y, j = seg[-1], hi
+        k = int(min(max(k * seconds / max(took, 1e-6), 1), 2 * k + 16))
+    return Y, steps, True, None, U
+
+
+def set_inertial_frame(y0: np.ndarray, P) -> None:
+    """Set the attitude quaternion of the state ``y0`` (in place) to the inertial frame of a run: Z along
+    the initial angular momentum, X the projection of the payload x-axis (so the azimuth starts at 0)."""
+    from .core import nonlinear as nl
+
+    L = P.layout
+    y0[L.span("quaternion")] = (1.0, 0.0, 0.0, 0.0)
+    Hb = nl.momentum_body(y0, P)
+    z = Hb / np.linalg.norm(Hb)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    R = np.vstack([x, np.cross(z, x), z])          # body -> inertial
+    y0[L.span("quaternion")] = _quaternion(R)
 
 
 def _quaternion(R: np.ndarray) -> np.ndarray:

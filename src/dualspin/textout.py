@@ -56,6 +56,11 @@ def verdict_summary(label: str, d: dict) -> tuple[str, list[str]]:
     return head, bullets
 
 
+def _sink_rate(x: float) -> str:
+    """A body's energy-sink rate as a time constant (signed: negative drives nutation)."""
+    return f"tau {1 / x:.4g} s" if x > 0 else f"DRIVES, tau {1 / x:.4g} s"
+
+
 def vehicle_line(v, display=None) -> str:
     """The vehicle's mass properties and spin, each in its display unit (:mod:`dualspin.display`)."""
     from .display import Display
@@ -88,13 +93,29 @@ def analysis_text(a: Analysis, display=None) -> str:
                                                  f"{_f(n['tau_net_closed_form_s'], unit='s')}"),
                  ("damping ratio net exact", _f(n["damping_ratio_net_exact"], "{:.4%}")),
                  ("root identification", f"{n['root_identification']} (separation {n['root_separation']:.3g})")]
+        fq = n.get("floquet")
+        if fq:
+            rows.append(("exact root", f"Floquet exponent of the periodic linear model (rotor damper, period "
+                         f"{fq['period_s']:.4g} s; {fq['magnus_steps']} Magnus steps, error "
+                         f"{fq['error_per_s']:.2g} 1/s)"))
         es = n.get("energy_sink")
         if es:
+            pb = es.get("per_body", {})
+            bodies = ", ".join(f"{k} {_sink_rate(x)}" for k, x in pb.items() if x is not None and x != 0)
             rows.append(("damper, energy-sink estimate", f"tau {_f(es['tau_s'], unit='s')} "
                          f"({'stabilizing' if es['stabilizing'] else 'DESTABILIZING'}; coupling {es['coupling']:.3g}, "
-                         "valid for coupling << 1)"))
+                         "valid for coupling << 1)" + (f"; by body: {bodies}" if bodies else "")))
+            err = es.get("first_order_error")
+            if err is not None and math.isfinite(err):
+                rows.append(("energy sink vs exact, loop open", f"exact damper rate {es['exact_rate_per_s']:.4g} 1/s, "
+                             f"first-order error {err:+.2%}"))
         if n["tau_passive_s"] is not None:
-            rows += [("tau_passive", _f(n["tau_passive_s"], unit="s")),
+            ps = n.get("passive") or {}
+            srcs = [(label, ps[k]) for k, label in (("time_constant_s", "time_constant"), ("payload_time_constant_s",
+                    "payload"), ("rotor_time_constant_s", "rotor")) if ps.get(k) is not None]
+            each = "" if [x for x, _ in srcs] in ([], ["time_constant"]) else \
+                " (rates add: " + ", ".join(f"{x} {_f(t, unit='s')}" for x, t in srcs) + ")"
+            rows += [("tau_passive", _f(n["tau_passive_s"], unit="s") + each),
                      ("Gyrostat condition Eq. 23 (closed form)", _f(n["gyrostat_condition_met"]))]
         rows += [("nutation stable (net, exact)", _f(n["stable"])),
                  ("verdict", _verdict_row(n["verdict"]))]
@@ -135,10 +156,24 @@ def analysis_text(a: Analysis, display=None) -> str:
             rows += [(f"digital loop: {k}", v) for k, v in loop_rows(smp["loop"])[:-1]]
         for wmsg in smp["warnings"]:
             rows.append(("warning", wmsg))
+    if d.get("motor"):
+        rows += [(None, "MOTOR (saturation check)"), ("motor", motor_text(d["motor"]))]
     w = max(len(k) for k, _ in rows if k)
     for k, val in rows:
         out.append(f"  {k.ljust(w)}  {val}" if k else f"\n{val}")
     return "\n".join(out)
+
+
+def motor_text(m: dict) -> str:
+    """The saturation check of ``analyze --json``'s ``motor`` object in words."""
+    if m["demand_n_m"] is None:
+        return "no nutation (single-axis body): no saturation check"
+    lim = f"{m['torque_limit_n_m']:.4g} N m" if m["torque_limit_n_m"] is not None else "none"
+    asks = f"the loop asks {m['demand_n_m']:.4g} N m at w_x = {m['nutation_rate_rad_s']:.4g} rad/s; limit {lim}"
+    if m["saturates"]:
+        return (f"saturates: {asks} — the decay while saturated is from simulation (dualspin simulate), "
+                "not the linear theory")
+    return f"within the limit: {asks}"
 
 
 MAX_LISTED = 8     # crossover frequencies listed in the text output (the JSON has them all)

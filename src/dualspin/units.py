@@ -92,6 +92,9 @@ KINDS: dict[str, Kind] = {
     "length": Kind("m", "a length, e.g. '1.2 m' or '3 ft'", 1e-9, 1e6),
     "stiffness": Kind("N / m", "a spring stiffness, e.g. '50 N/m' or '3 lbf/ft'", 1e-9, 1e12),
     "damping": Kind("N * s / m", "a damping coefficient, e.g. '2 N*s/m'", 1e-9, 1e12),
+    "torque": Kind("N * m", "a torque, e.g. '0.5 N*m' or '0.4 ft*lbf'", 1e-12, 1e9),
+    "torque_rate": Kind("N * m / s", "a torque slew rate, e.g. '2 N*m/s'", 1e-12, 1e12),
+    "rotational_damping": Kind("N * m * s / rad", "a torque per angular rate, e.g. '0.01 N*m*s/rad'", 1e-12, 1e12),
 }
 
 MAX_QUANTITY_CHARS = 200   # longest quantity string parsed
@@ -114,6 +117,9 @@ SI_PER_UNIT: dict[str, dict[str, float]] = {
     "m": {"m": 1, "ft": 0.30479999999999996},
     "N / m": {"N/m": 1, "lbf/ft": 14.59390293720637},
     "N * s / m": {"N*s/m": 1, "lbf*s/ft": 14.59390293720637},
+    "N * m": {"N*m": 1, "ft*lbf": 1.3558179483314001, "mN*m": 0.001},
+    "N * m / s": {"N*m/s": 1, "ft*lbf/s": 1.3558179483314001},
+    "N * m * s / rad": {"N*m*s/rad": 1, "ft*lbf*s/rad": 1.3558179483314001, "N*m*s": 1},
 }
 # the other way, for display: base (an SI unit, or Hz) -> {unit: pint's factor of Quantity(x, base).to(unit)}
 UNIT_PER_SI: dict[str, dict[str, float]] = {
@@ -129,6 +135,9 @@ UNIT_PER_SI: dict[str, dict[str, float]] = {
     "m": {"m": 1.0, "ft": 3.2808398950131235},
     "N / m": {"N/m": 1.0, "lbf/ft": 0.06852176585679173},
     "N * s / m": {"N*s/m": 1.0, "lbf*s/ft": 0.06852176585679173},
+    "N * m": {"N*m": 1.0, "ft*lbf": 0.7375621492772655},
+    "N * m / s": {"N*m/s": 1.0, "ft*lbf/s": 0.7375621492772655},
+    "N * m * s / rad": {"N*m*s/rad": 1.0, "ft*lbf*s/rad": 0.7375621492772655},
 }
 KNOWN_UNITS = frozenset(u for t in (SI_PER_UNIT, UNIT_PER_SI) for d in t.values() for u in d)
 # "<number> <unit>": a number as pint's tokenizer reads it (no leading zeros: pint reads '070 rpm' as 0 rpm)

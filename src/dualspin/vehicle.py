@@ -116,6 +116,39 @@ def damper_checks(prefix: str, mass, stiffness, damping) -> list[Check]:
             Check(f"{prefix}damping", (c >= 0) & np.isfinite(c), lambda i: f"must be >= 0, got {value_at(c, i)!r}")]
 
 
+ROTOR_PLANE_TOL = 1e-9     # |b_z| and |n . b| relative to |b| below which a rotor damper is "in the plane"
+
+
+def rotor_damper_checks(prefix: str, position, axis) -> list[Check]:
+    """Validity of a rotor damper's geometry (keys ``prefix + name``): the rest point b in the plane
+    z = 0 through the centre of mass and the unit axis n without a radial component (n . b = 0, to
+    ``ROTOR_PLANE_TOL`` |b|). Otherwise the spin loads the spring (centrifugal force along n) or
+    spins a product of inertia m b_z b_perp with the rotor, and the nominal motion (payload at
+    rest, rotor spinning steadily, damper at rest) is not an equilibrium."""
+    b, n = np.asarray(position, float), np.asarray(axis, float)
+    size = np.sqrt(np.sum(b * b, axis=0))
+    radial = np.sum(n * b, axis=0)
+    return [Check(f"{prefix}position", np.abs(b[2]) <= ROTOR_PLANE_TOL * size, lambda i: (
+                "a rotor damper's rest point must lie in the plane z = 0 through the centre of mass (z = "
+                f"{value_at(b[2], i):.6g} m): off it the spinning mass is a rotating product of inertia")),
+            Check(f"{prefix}axis", np.abs(radial) <= ROTOR_PLANE_TOL * size, lambda i: (
+                "a rotor damper's axis must have no radial component (axis . position = "
+                f"{value_at(radial, i):.6g} m): the spin would load its spring"))]
+
+
+def rotor_damper_spin_checks(prefix: str, mass, stiffness, axis, spin_rate) -> list[Check]:
+    """A rotor damper's spring must hold the mass against the spin's centrifugal softening:
+    k > m Omega^2 |n_perp|^2 (n_perp the axis's part in the spin plane, Omega the rotor's spin rate),
+    else the nominal motion is an unstable equilibrium (the mass runs to its stop)."""
+    n = np.asarray(axis, float)
+    with np.errstate(invalid="ignore"):
+        soft = np.asarray(mass, float) * np.asarray(spin_rate, float) ** 2 * (n[0] ** 2 + n[1] ** 2)
+        ok = np.asarray(stiffness, float) > soft
+    return [Check(f"{prefix}stiffness", ok, lambda i: (
+        f"a rotor damper's stiffness must exceed the centrifugal softening m spin_rate^2 |axis_xy|^2 = "
+        f"{value_at(soft, i):.6g} N/m, got {value_at(stiffness, i):.6g} N/m"))]
+
+
 def raise_first(checks: list[Check], error=ModelError) -> None:
     """Raise ``error`` naming the key of the first failing check of a single design."""
     for c in checks:
@@ -147,38 +180,81 @@ class FlexMode:
         return 2.0 * math.pi * self.frequency
 
 
+PASSIVE_SOURCES = ("time_constant", "payload_time_constant", "rotor_time_constant")
+
+
 @dataclass(frozen=True)
 class PassiveDamping:
-    """Passive nutation damping expressed by its time constant (Eqs. 20-23).
+    """Passive nutation damping expressed by time constants (Eqs. 20-23).
 
     time_constant: tau_passive in s; negative for a dedamper (a Gyrostat's
-    rotor-side dissipation). The linear model realises it as the equivalent
-    transverse-rate damping that gives the uncoupled nutation mode the decay
-    rate 1/tau_passive exactly.
+    rotor-side dissipation). ``payload_time_constant`` and ``rotor_time_constant``
+    (s, signed) give the same for the dissipation on each body separately, e.g. the
+    energy-sink estimate of each body's dampers (:func:`dualspin.core.closedform.energy_sink`:
+    a rotor sink on a prolate vehicle has a negative one). Any of the three may be
+    given (at least one); their rates add: sigma = sum 1/tau. The linear model
+    realises sigma as the equivalent transverse-rate damping that gives the
+    uncoupled nutation mode the decay rate sigma exactly.
+
+    Examples
+    --------
+    >>> p = PassiveDamping(payload_time_constant=500.0, rotor_time_constant=-2000.0)
+    >>> p.rate, round(p.total_time_constant, 3)
+    (0.0015, 666.667)
     """
 
-    time_constant: float
+    time_constant: float | None = None
+    payload_time_constant: float | None = None
+    rotor_time_constant: float | None = None
 
     def __post_init__(self):
-        raise_first(passive_checks("time_constant", self.time_constant))
+        given = self.sources
+        if not given:
+            raise ModelError("give time_constant, payload_time_constant or rotor_time_constant", "time_constant")
+        for k, t in given.items():
+            raise_first(passive_checks(k, t))
+        if self.rate == 0:
+            raise ModelError("the time constants' rates cancel: the net passive rate is 0 (omit [passive])",
+                             next(iter(given)))
+
+    @property
+    def sources(self) -> dict[str, float]:
+        """The time constants given, by key (s)."""
+        return {k: getattr(self, k) for k in PASSIVE_SOURCES if getattr(self, k) is not None}
 
     @property
     def rate(self) -> float:
-        """sigma = 1/tau_passive in 1/s (negative for a dedamper)."""
-        return 1.0 / self.time_constant
+        """sigma = sum of 1/tau over the time constants given, 1/s (negative for a net dedamper)."""
+        return sum(1.0 / t for t in self.sources.values())
+
+    @property
+    def total_time_constant(self) -> float:
+        """1/sigma, the net passive time constant (s)."""
+        return 1.0 / self.rate
+
+
+DAMPER_BODIES = ("payload", "rotor")
 
 
 @dataclass(frozen=True)
 class Damper:
-    """A spring-mass-dashpot nutation damper mounted on the despun payload.
+    """A spring-mass-dashpot nutation damper on the despun payload or on the spinning rotor.
 
-    A point mass ``mass`` (kg) slides along the unit ``axis`` (payload frame)
-    through its rest point ``position`` (m, from the vehicle's centre of mass),
-    restrained by ``stiffness`` (N/m) and ``damping`` (N s/m). The vehicle
-    inertias of ``[vehicle]`` *include* the damper mass at rest, so the rigid
-    remainder J - m (|b|^2 I - b b^T) must stay positive definite. The vehicle
-    rotates about its fixed centre of mass (the damper mass is small against
-    the vehicle's), so the angular momentum about it is conserved exactly.
+    A point mass ``mass`` (kg) slides along the unit ``axis`` through its rest point
+    ``position`` (m, from the vehicle's centre of mass), restrained by ``stiffness`` (N/m) and
+    ``damping`` (N s/m). ``body`` is ``"payload"`` (axes of the payload frame) or ``"rotor"``
+    (axes of the rotor frame, which coincides with the payload's at relative rotor angle 0).
+    The vehicle inertias of ``[vehicle]`` *include* the damper mass at rest: on the payload its
+    point-mass inertia m (|b|^2 I - b b^T), so the rigid remainder J minus it must stay positive
+    definite; on the rotor the point mass's inertia averaged over a relative revolution,
+    m |b|^2 in ``Izz_rotor`` and m |b|^2 / 2 in ``Ixx`` and ``Iyy`` (the rotor's rigid part stays
+    axisymmetric; the rotating difference is in the periodic linear model and the simulation).
+    A rotor damper's rest point must lie in the plane z = 0 through the centre of mass and its
+    axis must have no radial component (axis . position = 0), so that the spin loads neither the
+    spring nor the bearing: the nominal motion (payload at rest, rotor spinning steadily, damper
+    at rest) is then an equilibrium (:class:`DualSpinVehicle` checks it). The vehicle rotates
+    about its fixed centre of mass (the damper mass is small against the vehicle's), so the
+    angular momentum about it is conserved exactly.
     """
 
     mass: float
@@ -186,9 +262,12 @@ class Damper:
     axis: tuple[float, float, float]
     stiffness: float
     damping: float
+    body: str = "payload"
 
     def __post_init__(self):
         raise_first(damper_checks("", self.mass, self.stiffness, self.damping))
+        if self.body not in DAMPER_BODIES:
+            raise ModelError(f"expected one of {', '.join(map(repr, DAMPER_BODIES))}, got {self.body!r}", "body")
         for name in ("position", "axis"):
             v = tuple(float(x) for x in getattr(self, name))
             if len(v) != 3 or not all(math.isfinite(x) for x in v):
@@ -198,6 +277,27 @@ class Damper:
         if n == 0:
             raise ModelError("the damper axis must not be zero", "axis")
         object.__setattr__(self, "axis", tuple(x / n for x in self.axis))
+        if self.on_rotor:
+            raise_first(rotor_damper_checks("", self.position, self.axis))
+
+    @property
+    def on_rotor(self) -> bool:
+        """True for a damper on the spinning rotor."""
+        return self.body == "rotor"
+
+    def inertia_at_rest(self) -> "list[list[float]]":
+        """The point mass's inertia at rest that the vehicle inertias include (kg m^2, payload frame):
+        m (|b|^2 I - b b^T) on the payload; on the rotor its average over a relative revolution,
+        diag(m |b|^2 / 2, m |b|^2 / 2, 0) in the payload's matrix (its m |b|^2 about the spin axis is
+        the rotor's, in ``Izz_rotor``)."""
+        if not self.on_rotor:
+            return point_mass_inertia(self.mass, self.position)
+        half = 0.5 * self.mass * sum(x * x for x in self.position)
+        return [[half, 0.0, 0.0], [0.0, half, 0.0], [0.0, 0.0, 0.0]]
+
+    def spin_inertia(self) -> float:
+        """m |b|^2, the rotor damper's share of ``Izz_rotor`` (0 for a payload damper), kg m^2."""
+        return self.mass * sum(x * x for x in self.position) if self.on_rotor else 0.0
 
     @property
     def frequency(self) -> float:
@@ -228,10 +328,13 @@ class DualSpinVehicle:
     spin_rate: float | None = None
     flex_modes: tuple[FlexMode, ...] = field(default_factory=tuple)
     passive: PassiveDamping | None = None
-    damper: Damper | None = None
+    dampers: tuple[Damper, ...] = field(default_factory=tuple)
 
     def __post_init__(self):
         object.__setattr__(self, "flex_modes", tuple(self.flex_modes))
+        if isinstance(self.dampers, Damper):
+            object.__setattr__(self, "dampers", (self.dampers,))
+        object.__setattr__(self, "dampers", tuple(self.dampers))
         raise_first(vehicle_checks(self.Izz_payload, False))
         spin_keys = {"vehicle.Ixx": self.Ixx, "vehicle.Iyy": self.Iyy,
                      "vehicle.Izz_rotor": self.Izz_rotor, "vehicle.spin_rate": self.spin_rate}
@@ -255,35 +358,70 @@ class DualSpinVehicle:
         if self.passive is not None and not self.has_nutation:
             raise ModelError("a single-axis body has no nutation for passive damping to act on; [passive] "
                              "needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, spin_rate)", "passive")
-        if self.damper is not None:
+        for i, dm in enumerate(self.dampers):
+            if not isinstance(dm, Damper):
+                raise ModelError(f"expected a Damper, got {type(dm).__name__}", f"dampers.{i}")
+        if self.dampers:
             if not self.has_nutation:
                 raise ModelError("a nutation damper needs a dual-spin vehicle (Ixx, Iyy, Izz_rotor, "
-                                 "spin_rate)", "damper")
-            self._check_damper()
+                                 "spin_rate)", "dampers")
+            self._check_dampers()
         raise_first(vehicle_checks(self.Izz_payload, self.has_nutation, self.Ixx, self.Iyy, self.Izz_rotor,
                                    self.Ixz_payload, self.spin_rate, [m.effective_inertia for m in self.flex_modes]))
 
-    def _check_damper(self) -> None:
+    @property
+    def damper(self) -> Damper | None:
+        """The first damper, or None (compatibility with the single ``[damper]`` table; read-only)."""
+        return self.dampers[0] if self.dampers else None
+
+    @property
+    def payload_dampers(self) -> tuple[Damper, ...]:
+        """The dampers on the despun payload, in order."""
+        return tuple(d for d in self.dampers if not d.on_rotor)
+
+    @property
+    def rotor_dampers(self) -> tuple[Damper, ...]:
+        """The dampers on the spinning rotor, in order."""
+        return tuple(d for d in self.dampers if d.on_rotor)
+
+    def _check_dampers(self) -> None:
+        for i, dm in enumerate(self.dampers):
+            if dm.on_rotor:
+                raise_first(rotor_damper_spin_checks(f"dampers.{i}.", dm.mass, dm.stiffness, dm.axis,
+                                                     self.spin_rate))
         J = self.inertia_matrix(rigid=True)
         # positive definite iff all leading principal minors are positive
         m1 = J[0][0]
         m2 = J[0][0] * J[1][1] - J[0][1] * J[1][0]
         m3 = (J[0][0] * (J[1][1] * J[2][2] - J[1][2] * J[2][1]) - J[0][1] * (J[1][0] * J[2][2] - J[1][2] * J[2][0])
               + J[0][2] * (J[1][0] * J[2][1] - J[1][1] * J[2][0]))
+        big = max(range(len(self.dampers)), key=lambda i: self.dampers[i].mass)
         if not (m1 > 0 and m2 > 0 and m3 > 0):
+            dm = self.dampers[big]
             raise ModelError(
-                f"damper mass {self.damper.mass:.6g} kg at {self.damper.position} m leaves a rigid "
-                "remainder J - m(|b|^2 I - b b^T) that is not positive definite: the vehicle "
-                "inertias must include the damper mass", "damper.mass")
+                f"damper mass {dm.mass:.6g} kg at {dm.position} m (with the other dampers' masses) leaves a "
+                "rigid remainder J - sum m(|b|^2 I - b b^T) that is not positive definite: the vehicle "
+                "inertias must include the damper masses", f"dampers.{big}.mass")
+        if self.rotor_inertia(rigid=True) <= 0:
+            i = max((i for i, d in enumerate(self.dampers) if d.on_rotor), key=lambda i: self.dampers[i].spin_inertia())
+            raise ModelError(
+                f"the rotor dampers' m |b|^2 exceed Izz_rotor = {_fmt_inertia(self.Izz_rotor)}: the rotor "
+                "inertia must include the rotor dampers' masses", f"dampers.{i}.mass")
 
     def inertia_matrix(self, rigid: bool = False) -> "list[list[float]]":
         """Spin-axis-despun inertia matrix [[Ixx, 0, -Ixz], [0, Iyy, 0], [-Ixz, 0, Izz^P]] (kg m^2);
-        ``rigid`` subtracts the damper mass at rest."""
+        ``rigid`` subtracts every damper mass at rest (:meth:`Damper.inertia_at_rest`: a payload
+        damper's point-mass inertia, a rotor damper's average over a revolution)."""
         J = [[self.Ixx, 0.0, -self.Ixz_payload], [0.0, self.Iyy, 0.0], [-self.Ixz_payload, 0.0, self.Izz_payload]]
-        if rigid and self.damper is not None:
-            P = point_mass_inertia(self.damper.mass, self.damper.position)
-            J = [[J[i][j] - P[i][j] for j in range(3)] for i in range(3)]
+        if rigid:
+            for dm in self.dampers:
+                P = dm.inertia_at_rest()
+                J = [[J[i][j] - P[i][j] for j in range(3)] for i in range(3)]
         return J
+
+    def rotor_inertia(self, rigid: bool = False) -> float:
+        """Izz_rotor (kg m^2); ``rigid``: less the rotor dampers' m |b|^2 (the rotor's rigid part)."""
+        return self.Izz_rotor - (sum(d.spin_inertia() for d in self.dampers) if rigid else 0.0)
 
     # --- derived quantities -------------------------------------------------
     @property

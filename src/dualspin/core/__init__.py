@@ -16,5 +16,6 @@ module             what
 ``sampled``        z-domain closed loop of a sampled-data controller, its roots and closed form
 ``nonlinear``      compiled nonlinear right-hand side and integrator
 ``fit``            decay and modal-damping fits of time histories
+``attitude``       the nutation cone angle of a momentum history
 =================  ===========================================================================
 """

@@ -6,8 +6,8 @@ mode (r, omega_n, A, phi) and a flexible mode (rho, omega_f, K, alpha), Eq. (25)
 
 Sign convention: a positive time constant is a decaying (stable) mode.
 
-:func:`energy_sink` is the classical energy-sink estimate of a payload damper's
-nutation decay, combined with the loop's tau_dcs by Eq. (20).
+:func:`energy_sink` is the energy-sink estimate of the nutation decay that dampers on either body
+add (Likins 1967; :func:`energy_sink_terms`), combined with the loop's tau_dcs by Eq. (20).
 """
 
 from __future__ import annotations
@@ -178,31 +178,64 @@ def damper_admittance(omega_d2, rate, lam):
     return np.asarray(omega_d2, float) - lam * lam + 1j * np.asarray(rate, float) * lam
 
 
-def energy_sink(Ixx, Iyy, Izz, Ixz, h, d, omega_d2, rate, H=0.0):
-    """Energy-sink estimate of the nutation decay that payload dampers add: rate and validity.
+def _nutation(Ixx, Iyy, Izz, Ixz, h):
+    """(r, lam, beta) of the undamped loop-open nutation: r = Ixz^2/(Izz Ixx), lam = omega_n/sqrt(1 - r)
+    (Eqs. 5, 12) and beta = h/(Iyy lam), omega_y = -j beta omega_x."""
+    r = Ixz**2 / (Izz * Ixx)
+    lam = h / np.sqrt(Ixx * Iyy * (1.0 - r))
+    return r, lam, h / (Iyy * lam)
 
-    The classical energy-sink argument (Thomson & Reiter 1960, "Attitude drift of space vehicles";
-    Likins 1967, "Attitude stability criteria for dual-spin spacecraft"; Hughes 1986, *Spacecraft
-    Attitude Dynamics*, ch. 8): hold the nutation at its undamped motion, drive each damper with
-    it, and drain the damper's mean dissipated power from the nutation energy.
 
-    1. Free nutation at the open-loop root s_o = j lam, lam = omega_n / sqrt(1 - r) (Eqs. 5, 12),
-       phasor amplitude omega_x. Eq. (2) gives omega_y = h omega_x / (Iyy s_o) = -j beta omega_x
-       with beta = h / (Iyy lam); Eq. (3) with T_z = -G theta_z gives
-       omega_z = Ixz omega_x / (Izz (1 + H)), H = H(s_o) of Eq. (14) (H = 0: loop open, Eq. 8).
-    2. The damper (mass m at rest point b, axis n, spring k, dashpot c) obeys, linearised on the
-       despun (non-rotating) payload, m u'' + c u' + k u = -g . omega' with g = m (b x n). With
-       d = g / sqrt(m) and v = sqrt(m) u: v = -s (d . omega) / w_d(s), w_d = s^2 + (c/m) s + k/m.
-    3. Mean dissipated power c <u'^2> = (1/2)(c/m) lam^4 |gamma|^2 |omega_x|^2 / |w_d(j lam)|^2,
-       gamma = d_x + d_z Ixz / (Izz (1 + H)) - j beta d_y (kg^(1/2) m).
-    4. Nutation energy (kinetic, time-averaged, loop open): E = (1/2) Ixx (1 - r) |omega_x|^2
-       (using beta^2 Iyy = Ixx (1 - r) at s_o). The amplitude decays at P / (2 E)::
+def energy_sink_terms(Ixx, Iyy, Izz, Ixz, h, d=None, omega_d2=None, rate=None, H=0.0, *, spin=None,
+                      rotor_mass=None, rotor_position=None, rotor_axis=None, rotor_stiffness=None,
+                      rotor_damping=None):
+    """Energy-sink estimate of each damper's contribution to the nutation decay, on either body.
 
-           1 / tau_sink = sum_j (c_j/m_j) lam^4 |gamma_j|^2 / (2 Ixx (1 - r) |w_dj(j lam)|^2)
+    The energy-sink criterion of a dual-spin vehicle with dampers on both bodies (Likins 1967,
+    "Attitude stability criteria for dual-spin spacecraft", J. Spacecraft Rockets 4(12), 1638-1643;
+    Hughes 1986, *Spacecraft Attitude Dynamics*, ch. 7-8; the single-body argument of Thomson &
+    Reiter 1960): hold the nutation at its undamped, loop-open motion, drive every damper with it as
+    seen in its own body, and drain each damper's mean dissipated power D_j, weighted by
+    lambda_P / lambda_body, from the nutation energy E measured in the despun payload (whose frame
+    does not rotate in the nominal motion, so lambda_P is also the inertial nutation frequency)::
 
-    With the loop open (H = 0) this is exactly the first-order root shift of the coupled linear
-    model in the damper coupling. Combine it with the loop's tau_dcs and the passive damping by
-    Eq. (20): 1/tau_net = 1/tau_dcs + 1/tau_sink + 1/tau_passive.
+        1 / tau_sink = [ sum_payload D_j + sum_rotor sum_k (lambda_P / lambda_Rk) D_jk ] / (2 E)
+
+    so that the nutation decays iff sum_i D_i / lambda_i > 0 (Likins' form): a sink on the despun
+    payload (lambda_P > 0) always damps; a sink on the rotor, which sees the nutation at
+    lambda_R = lambda_P - Omega (Omega the rotor's relative spin rate), damps on an oblate vehicle
+    (Izz^R > I_T, lambda_R > 0) and drives nutation on a prolate one (lambda_R < 0).
+
+    Derivation for this vehicle (first order in the damper masses; payload Ixx != Iyy and Ixz allowed):
+
+    1. Free nutation at s_o = j lam, lam = omega_n/sqrt(1 - r) (Eqs. 5, 12), payload frame:
+       omega_x = Re(W e^{j lam t}), omega_y = Re(-j beta W e^{j lam t}), beta = h/(Iyy lam); Eq. (3)
+       with T_z = -G theta_z: omega_z = Ixz omega_x/(Izz (1 + H)), H = H(s_o) (Eq. 14; 0 loop open).
+       Time-averaged energy (loop open) E = (1/2) Ixx (1 - r) |W|^2 (beta^2 Iyy = Ixx (1 - r)).
+    2. Payload damper (mass m at rest point b, axis n, spring k, dashpot c), on the non-rotating
+       payload: m u'' + c u' + k u = -g . omega', g = m (b x n); with d = g/sqrt(m), v = sqrt(m) u:
+       v = -s (d . omega)/w_d(s), w_d = s^2 + (c/m) s + k/m, and
+       D = (1/2)(c/m) lam^4 |gamma|^2 |W|^2 / |w_d(j lam)|^2, gamma = d_x + d_z Ixz/(Izz (1 + H)) - j beta d_y.
+       lambda_body = lambda_P: weight 1 (the classical payload energy sink).
+    3. Rotor damper (rest point b in the plane z = 0, axis n = n_t t_hat + n_z e_z without radial part,
+       t_hat = e_z x b/|b|). In the rotor frame (angle Omega t) the transverse rates are
+       zeta_R = e^{-j Omega t} (omega_x + j omega_y): the elliptical nutation splits into two circular
+       components, Z_+ = W (1 + beta)/2 at nu_+ = lam - Omega and Z_- = W* (1 - beta)/2 at
+       nu_- = -(lam + Omega) (lambda_P of each: +lam and -lam; for an axisymmetric payload beta = 1
+       and only nu_+ = lambda_R remains). The linearised rotor damper
+       (:func:`dualspin.core.plant.periodic_matrices`) is time-invariant in the rotor frame,
+       m u'' + c u' + (k - m Omega^2 n_t^2) u = m |b| n_z (eta' - Omega xi), (xi, eta) = zeta_R along
+       (b_hat, t_hat): at nu its forcing is m |b| n_z (nu - Omega) Z, its response
+       U = |b| n_z (nu - Omega) Z / w_R(j nu), w_R = s^2 + (c/m) s + (k - m Omega^2 n_t^2)/m, and
+       D_k = (1/2) c nu^2 |U|^2. The work its reaction m |b| n_z t_hat (u'' + Omega^2 u) does on the
+       payload-frame nutation is exactly (nu + Omega)/nu D_k = (lambda_P,k / lambda_R,k) D_k (the
+       frequency-conversion weighting of Likins' criterion, here derived, not assumed), which is why
+       the weight is a ratio of frequencies and can be negative. The tangential part n_t couples the
+       damper only to the rotor's spin acceleration (motor torque), which does not reach the nutation
+       at first order: it only softens the spring.
+    4. Each rate is the damper's power over 2E; the sum is the first-order root shift of the loop-open
+       linear model in the damper masses (exact Floquet exponent, :mod:`dualspin.core.floquet`, for
+       the rotor), with an error of the order of ``coupling``.
 
     Parameters
     ----------
@@ -210,48 +243,109 @@ def energy_sink(Ixx, Iyy, Izz, Ixz, h, d, omega_d2, rate, H=0.0):
         Vehicle inertias including the dampers' mass at rest (kg m^2); Izz, Ixz of the payload.
     h : array_like
         Rotor momentum Izz^R omega_so (N m s).
-    d : array_like, shape (n_dampers, 3, ...)
-        sqrt(m_j) (b_j x n_j), kg^(1/2) m (:attr:`dualspin.core.plant.PlantParams.damper_coupling`).
+    d : array_like, shape (n_dampers, 3, ...), optional
+        Payload dampers' sqrt(m_j) (b_j x n_j), kg^(1/2) m
+        (:attr:`dualspin.core.plant.PlantParams.damper_coupling`); None: no payload damper.
     omega_d2, rate : array_like, shape (n_dampers, ...)
-        k_j / m_j ((rad/s)^2) and c_j / m_j (1/s).
+        Payload dampers' k_j / m_j ((rad/s)^2) and c_j / m_j (1/s).
     H : array_like, complex
-        Composite loop at the nutation root, H(s_o) (Eq. 14); 0 for the loop open.
+        Composite loop at the nutation root, H(s_o) (Eq. 14); 0 for the loop open. It enters the
+        payload dampers only (omega_z); the rotor dampers do not see omega_z.
+    spin : array_like
+        Omega, the rotor's spin rate relative to the payload (rad/s); needed with rotor dampers.
+    rotor_mass, rotor_stiffness, rotor_damping : array_like, shape (n_rotor, ...), optional
+        Rotor dampers' m (kg), k (N/m), c (N s/m); None: no rotor damper.
+    rotor_position, rotor_axis : array_like, shape (n_rotor, 3, ...)
+        Rotor dampers' rest point b (m, z = 0) and unit axis n (n . b = 0), rotor frame.
+
+    Returns
+    -------
+    payload_rate, payload_q : ndarray, shape (n_dampers, ...)
+        Each payload damper's 1/tau (1/s, >= 0) and validity parameter
+        q_j = lam^4 |gamma_j|^2 / (Ixx (1 - r) |w_dj(j lam)|^2) (1/tau_j = (c_j/m_j) q_j / 2).
+    rotor_rate, rotor_q : ndarray, shape (n_rotor, ...)
+        Each rotor damper's signed 1/tau (1/s; negative: it drives nutation) and validity parameter
+        q_j = max_k m |lam_Pk nu_k| |U_k/W|^2 / (Ixx (1 - r)) (1/tau_j = (c_j/m_j) sum_k +-q_jk / 2).
+        The estimate holds for q << 1 (the damper's reaction hardly moves the nutation root).
+    """
+    Ixx, Iyy, Izz, Ixz, h = (np.asarray(x, float) for x in (Ixx, Iyy, Izz, Ixz, h))
+    r, lam, beta = _nutation(Ixx, Iyy, Izz, Ixz, h)
+    E2 = Ixx * (1.0 - r)                                          # 2 E / |W|^2
+    shape = np.shape(lam)
+    if d is not None and np.shape(d)[0]:
+        d = np.asarray(d, float)
+        gamma = d[:, 0] + d[:, 2] * Ixz / (Izz * (1.0 + np.asarray(H, complex))) - 1j * beta * d[:, 1]
+        wd = damper_admittance(omega_d2, rate, lam)
+        with np.errstate(divide="ignore", invalid="ignore"):      # undamped and exactly tuned: q = inf
+            q = lam**4 * np.abs(gamma) ** 2 / (E2 * np.abs(wd) ** 2)
+            prate = np.where(np.asarray(rate) == 0, 0.0, 0.5 * np.asarray(rate, float) * q)
+    else:
+        q = prate = np.zeros((0,) + shape)
+    if rotor_mass is not None and np.shape(rotor_mass)[0]:
+        m, k_, c_ = (np.asarray(x, float) for x in (rotor_mass, rotor_stiffness, rotor_damping))
+        b, n = np.asarray(rotor_position, float), np.asarray(rotor_axis, float)
+        W = np.asarray(spin, float)
+        bsize = np.sqrt(np.sum(b * b, axis=1))
+        nz, nt2 = n[:, 2], n[:, 0] ** 2 + n[:, 1] ** 2
+        keff = (k_ - m * W**2 * nt2) / m
+        rrate = np.zeros(np.broadcast_shapes(m.shape, (1,) + shape))
+        rq = np.zeros_like(rrate)
+        for amp, nu, lamP in ((0.5 * (1.0 + beta), lam - W, lam), (0.5 * np.abs(1.0 - beta), -(lam + W), -lam)):
+            wR = keff - nu**2 + 1j * (c_ / m) * nu
+            with np.errstate(divide="ignore", invalid="ignore"):
+                U2 = (bsize * nz * (nu - W) * amp) ** 2 / np.abs(wR) ** 2        # |U/W|^2
+                qk = m * np.abs(lamP * nu) * U2 / E2
+                # (lamP/nu) D_k / (2E) without dividing by nu: (c/2) lamP nu |U/W|^2 / E2
+                rk = np.where((c_ == 0) | (U2 == 0), 0.0, 0.5 * c_ * lamP * nu * U2 / E2)
+            rrate = rrate + rk
+            rq = np.maximum(rq, qk)
+    else:
+        rrate = rq = np.zeros((0,) + shape)
+    return prate, q, rrate, rq
+
+
+def energy_sink(Ixx, Iyy, Izz, Ixz, h, d=None, omega_d2=None, rate=None, H=0.0, **rotor):
+    """Energy-sink estimate of the nutation decay that dampers add (either body): rate and validity.
+
+    The sum over the dampers of :func:`energy_sink_terms` (its docstring has the criterion, the
+    citation and the derivation); ``rotor`` its keyword arguments ``spin``, ``rotor_mass``,
+    ``rotor_position``, ``rotor_axis``, ``rotor_stiffness``, ``rotor_damping``.
+
+    With the loop open (H = 0) this is exactly the first-order root shift of the coupled linear
+    model in the damper coupling. Combine it with the loop's tau_dcs and the passive damping by
+    Eq. (20): 1/tau_net = 1/tau_dcs + 1/tau_sink + 1/tau_passive.
 
     Returns
     -------
     rate_sink : ndarray
-        1 / tau_sink in 1/s: never negative (a damper on the despun payload only dissipates).
+        1 / tau_sink in 1/s: never negative with payload dampers only (a damper on the despun
+        payload only dissipates); a rotor damper on a prolate vehicle makes it negative.
     coupling : ndarray
-        q = max_j lam^4 |gamma_j|^2 / (Ixx (1 - r) |w_dj(j lam)|^2), dimensionless, so that
-        1/tau_sink = sum_j (c_j/m_j) q_j / 2. The estimate holds for q << 1: the damper's
-        reaction hardly moves the nutation root (|delta s| / the distance to the damper's own
-        root ~ q), and the nutation decays slowly against the damper's own transient (rate
-        (c/m)/2). Near resonance with light damping q grows past 1: the nutation and damper
-        roots hybridise and the estimate overstates the decay (then only the exact root holds).
+        The largest validity parameter q of the dampers (:func:`energy_sink_terms`), dimensionless.
+        The estimate holds for q << 1: the damper's reaction hardly moves the nutation root
+        (|delta s| / the distance to the damper's own root ~ q), and the nutation decays slowly
+        against the damper's own transient (rate (c/m)/2). Near resonance with light damping q
+        grows past 1: the nutation and damper roots hybridise and the estimate overstates the decay
+        (then only the exact root holds).
 
     Notes
     -----
-    The sign is always "stabilising": with the loop open no payload damper destabilises the
-    despun vehicle's nutation (the quadratic energy of the linear model is positive definite, the
-    gyroscopic terms do no work, the dashpot only dissipates). With the loop on, the estimate
-    leaves out the work the loop does through the damper's spin-axis coupling g_z: such a damper
-    changes the loop's phase at the nutation frequency (like a flexible mode of the despin axis),
-    an effect of the same order as the g_z part of gamma, which can even lower the net nutation
-    damping. The exact root of :mod:`dualspin.core.solve` includes it; for g_z = 0 the estimate
-    and the exact contribution agree to O(q, r).
+    With payload dampers only, the sign is always "stabilizing": with the loop open no payload
+    damper destabilises the despun vehicle's nutation (the quadratic energy of the linear model is
+    positive definite, the gyroscopic terms do no work, the dashpot only dissipates). With the loop
+    on, the estimate leaves out the work the loop does through the damper's spin-axis coupling g_z:
+    such a damper changes the loop's phase at the nutation frequency (like a flexible mode of the
+    despin axis), an effect of the same order as the g_z part of gamma, which can even lower the
+    net nutation damping. The exact root of :mod:`dualspin.core.solve` includes it; for g_z = 0 the
+    estimate and the exact contribution agree to O(q, r).
     """
-    Ixx, Iyy, Izz, Ixz, h = (np.asarray(x, float) for x in (Ixx, Iyy, Izz, Ixz, h))
-    d = np.asarray(d, float)
-    r = Ixz**2 / (Izz * Ixx)
-    lam = h / np.sqrt(Ixx * Iyy * (1.0 - r))
-    beta = h / (Iyy * lam)
-    H = np.asarray(H, complex)
-    gamma = d[:, 0] + d[:, 2] * Ixz / (Izz * (1.0 + H)) - 1j * beta * d[:, 1]
-    wd = damper_admittance(omega_d2, rate, lam)
-    with np.errstate(divide="ignore", invalid="ignore"):      # undamped and exactly tuned: q = inf
-        q = lam**4 * np.abs(gamma) ** 2 / (Ixx * (1.0 - r) * np.abs(wd) ** 2)
-        rate_sink = np.sum(np.where(np.asarray(rate) == 0, 0.0, 0.5 * np.asarray(rate, float) * q), axis=0)
-    return rate_sink, np.max(q, axis=0)
+    pr, pq, rr, rq = energy_sink_terms(Ixx, Iyy, Izz, Ixz, h, d, omega_d2, rate, H, **rotor)
+    total = np.sum(pr, axis=0) + np.sum(rr, axis=0)
+    both = np.concatenate([pq, rq], axis=0) if (pq.shape[1:] == rq.shape[1:]) else None
+    if both is None:
+        shape = np.broadcast_shapes(pq.shape[1:], rq.shape[1:])
+        both = np.concatenate([np.broadcast_to(pq, pq.shape[:1] + shape), np.broadcast_to(rq, rq.shape[:1] + shape)])
+    return total, (np.max(both, axis=0) if both.shape[0] else np.full(both.shape[1:], np.nan))
 
 
 def energy_sink_tau(rate_sink):

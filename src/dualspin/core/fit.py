@@ -47,11 +47,26 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.signal import oaconvolve
 
 STOPBAND_DB = 160.0       # default stop-band attenuation of the demodulation filter
 MIN_STOPBAND_DB = 60.0    # the least attenuation used when the record is short
 SNR = 100.0               # the fitted stretch keeps |z_f| above SNR times the floor
+def _convolve(x, h, mode: str) -> np.ndarray:
+    """Linear convolution of the record ``x`` (real or complex) with the taps ``h`` by numpy's FFT,
+    ``mode`` "valid" or "same" as :func:`numpy.convolve` (numpy's FFT rather than scipy.signal's
+    overlap-add: the same sums to round-off, without importing scipy.signal, 0.7 s of every
+    ``dualspin simulate``)."""
+    n = x.size + h.size - 1
+    size = 1 << (n - 1).bit_length()
+    full = np.fft.ifft(np.fft.fft(x, size) * np.fft.fft(h, size))[:n]
+    if not np.iscomplexobj(x):
+        full = full.real
+    if mode == "valid":
+        return full[h.size - 1:x.size]
+    start = (h.size - 1) // 2
+    return full[start:start + x.size]
+
+
 NOISE = 1e-13             # default numerical noise floor, relative to the signal's peak
 LIGHTLY_DAMPED = 0.3      # roots below this damping ratio are oscillations the filter must reject
 TOL = 0.01                # log-amplitude / phase (rad) deviation that ends the fitted stretch
@@ -446,13 +461,13 @@ def fit_mode(t, x, omega: float, others=(), t_start: float = 0.0, *, snr: float 
                        f"{h.size * dt:.3g} s filter that separates the mode from components {delta:.3g} rad/s away")
     half = (h.size - 1) // 2
     z = x * np.exp(-1j * omega * (t - t0))
-    zf = oaconvolve(z, h, mode="valid")
+    zf = _convolve(z, h, "valid")
     tf = t[half:t.size - half]
     amp = np.abs(zf)
     # floor: stop-band leakage of what the filter removed (its local rms) plus numerical noise
     removed = np.abs(z[half:t.size - half] - zf) ** 2
     box = np.ones(h.size) / h.size
-    local = np.sqrt(np.maximum(oaconvolve(removed, box, mode="same"), 0.0))
+    local = np.sqrt(np.maximum(_convolve(removed, box, "same"), 0.0))
     floor = 3.0 * 10 ** (-a_db / 20) * local + noise * float(np.max(np.abs(x)))
     i0, i1 = _longest_run(amp > snr * floor)
     tc = math.pi / cutoff                      # correlation time of the filtered signal

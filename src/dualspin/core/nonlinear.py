@@ -1,39 +1,83 @@
-"""Nonlinear dual-spin dynamics with the despin loop, compiled with numba.
+"""Nonlinear dual-spin dynamics with the despin loop, motor, sensor and dampers, compiled with numba.
 
 State ``y``: payload attitude quaternion [w, x, y, z] (body -> inertial),
 payload body rates omega (3), rotor inertial spin rate omega_s, modal
-coordinates q (m) and rates (m), controller states x_c (k), and, with a
-damper, its displacement u and rate u'. Where each block sits is given by one
-helper, :func:`state_layout` (a :class:`StateLayout` of named offsets, also
-carried in the parameters as ``P.layout``); nothing indexes the state by bare
-numbers outside it. The parameters are the named tuple :class:`Params`
-(built by :func:`pack` from plain floats and arrays). Equations of motion
-(payload body frame, rotor axisymmetric about z):
+coordinates q (m) and rates (m), controller states x_c (k), for each damper j
+its displacement and rate (u_j, u_j'), and, only when present, the relative
+rotor angle phi (with a damper on the rotor) and the motor torque T_m (with a
+motor time constant). Where each block sits is given by one helper,
+:func:`state_layout` (a :class:`StateLayout` of named offsets, also carried in
+the parameters as ``P.layout``); nothing indexes the state by bare numbers
+outside it. The parameters are the named tuple :class:`Params` (built by
+:func:`pack` from plain floats and arrays).
 
-    H = J omega + e_z (Izz^R omega_s + sum delta_i q_i') + m r x (omega x r + u' n)
-    dH/dt + omega x H = 0                      (no external torque)
-    Izz^R omega_s' = -T_z                      (motor torque on the rotor; +T_z on the payload)
-    q_i'' + 2 zeta_i w_i q_i' + w_i^2 q_i + delta_i omega_z' = 0    (hybrid coordinates, Eq. 24)
-    m (u'' + n . (omega' x r) + n . (omega x (omega x r))) = -k u - c u'   (damper, r = b + u n)
-    T_z = -(C_c x_c + D_c psi),  x_c' = A_c x_c + e_1 psi
+Equations of motion (payload body frame, components; the rotor is
+axisymmetric about z, the centre of mass fixed, the damper masses small)::
 
-with psi the sensed azimuth of the payload x-axis about the inertial spin
-axis (atan2 of its inertial Y and X components), not the integral of omega_z.
-The unknown accelerations solve one symmetric mass-matrix system per call.
-Linearised, this is Eqs. (1)-(4) plus the modes. The integrator is scipy's
-DOP853 tableau and step control, compiled together with the right-hand side.
+    J w' + e_z (Izz^R w_s' + d.q'') + w x (J w + e_z (Izz^R w_s + d.q')) + sum_j m_j r_j x a_j
+                                                 = -sigma J_t w_t      (total angular momentum)
+    Izz^R w_s' + sum_(rotor j) m_j e_z . (r_j x a_j) = -T_z             (rotor about its axis)
+    q_i'' + 2 zeta_i w_i q_i' + w_i^2 q_i + d_i w_z' = 0                (hybrid coordinates, Eq. 24)
+    m_j n_j . a_j = -k_j u_j - c_j u_j'                                 (each damper along its axis)
+    phi' = w_s - w_z                                                    (rotor angle, with a rotor damper)
 
-Compiled is only what runs per step: one cached entry point, :func:`_dop853`
-(the integrator with the right-hand side :func:`_rhs_into` linked in), in one
-specialisation (:func:`integrate` and :func:`rhs` pass it float64 C-contiguous
-arrays, floats and an int). It is written to compile in under two seconds
-on a fresh install (numba compiles it once, then loads it from its cache):
-scalar loops, no array temporaries, no reference counting, every local
-assigned once, and the BLAS/LAPACK routines behind ``np.dot``, ``@`` and
-``np.linalg.solve`` called directly, so the numbers are those of the numpy
-spellings to the last bit. What runs once per run (the initial momentum,
-:func:`series` over the samples, the sensed azimuth of a sampled loop) is numpy,
-with the same BLAS calls per sample.
+Damper j (mass m, rest point b, unit axis n, displacement u, all in the frame
+of its body) sits at r = C (b + u n) with n_p = C n, C = I on the payload and
+C = R_z(phi) on the rotor. Its body turns at Omega = w (payload) or
+w_R = (w_x, w_y, w_s) (rotor), so (Kane and Levinson, *Dynamics*, 1985, ch. 2)::
+
+    v = Omega x r + u' n_p
+    a = dOmega x r + u'' n_p + kappa,
+    kappa = Omega x ((Omega - w) x r) + w x (Omega x r) + 2 u' Omega x n_p
+
+with dOmega = w' or (w_x', w_y', w_s'). The payload dampers enter the
+momentum equation in the equivalent form dH_j/dt + w x H_j (H_j = m r x v).
+The unknowns (w', q'', u'' and, with a rotor damper, w_s') solve one LAPACK
+dgesv per call; without a rotor damper w_s' = -T_z / Izz^R is eliminated
+first. J is the rigid inertia: the vehicle's minus every payload damper's
+point-mass inertia at rest m (|b|^2 I - b b^T), minus every rotor damper's
+rotor-averaged one, the mean over phi of R_z(phi) m (|b|^2 I - b b^T) R_z(phi)^T
+= m diag(b_z^2 + rho^2/2, b_z^2 + rho^2/2, rho^2) (rho^2 = b_x^2 + b_y^2), of
+which the zz part m rho^2 comes off the rotor's Izz^R instead (J_zz is the
+payload's); the rotor's rigid part stays axisymmetric, the rotating
+difference is in the damper terms. A rotor damper's rest point in the plane
+b_z = 0 with n . (b_x, b_y, 0) = 0 makes the nominal motion an equilibrium.
+
+The despin loop, motor and sensor::
+
+    psi_c = psi + bias         (continuous; psi the azimuth of the payload x-axis about inertial Z)
+          = quantize(psi(t_k) + bias + noise_k) held on [t_k, t_k+1)     (:func:`integrate_sensed`)
+    x_c' = A_c x_c + e_1 psi_c
+    T_c = -on (C_c x_c + D_c psi_c) + T_held - K_r (w_z - w_target)      (commanded, on the payload)
+    T_s = clip(T_c, +-T_max)                                             (saturation)
+    T_m' = clip((T_s - T_m) / tau_m, +-Tdot_max)   (tau_m > 0), else T_m = T_s    (motor lag, slew limit)
+    T_z = T_m + f_v w_rel + f_c tanh(w_rel / w_c),   w_rel = w_s - w_z    (bearing friction)
+
+T_z acts on the payload, -T_z on the rotor; the friction is viscous plus
+Coulomb in the smooth (tanh) form, which has no stiction: below w_c it acts
+as a stiff viscous term. psi is atan2 of the payload
+x-axis's inertial Y and X components, not the integral of omega_z.
+Linearised about the nominal motion, this is Eqs. (1)-(4) plus the modes and
+payload dampers (:func:`dualspin.core.plant.state_matrices`). The integrator
+is scipy's DOP853 tableau and step control, compiled together with the
+right-hand side.
+
+Compiled is only what runs per step: one DOP853 loop, the cached entry point
+:func:`_dop853` (the right-hand side :func:`_rhs_into` linked in) behind
+:func:`integrate`, :func:`integrate_sensed` and :func:`rhs`, compiled in one
+specialisation for every vehicle without a rotor damper (a few seconds on a
+fresh install, then loaded from numba's cache; a vehicle with a rotor damper
+compiles a second one, with those terms, the first time it is simulated), and
+:func:`_dop853_batch`, which runs :func:`_dop853` itself for N runs over
+numba's prange (:func:`integrate_batch`; compiled the first time it is used).
+A run's numbers therefore do not depend on the entry, the batch or the
+thread. The code is written to compile fast: scalar loops, no array
+temporaries, no reference counting, few reassigned locals, few helper
+functions (each is compiled, optimised and linked on its own), and the
+BLAS/LAPACK routines behind ``np.dot``, ``@`` and ``np.linalg.solve`` called
+directly, so the numbers are those of the numpy spellings to the last bit.
+What runs once per run (the initial momentum, :func:`series` over the
+samples) is numpy, with the same BLAS calls per sample.
 """
 
 from __future__ import annotations
@@ -44,9 +88,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+from numba import njit, prange, types
 from numba.core import cgutils
-from numba.extending import intrinsic, register_jitable
+from numba.extending import intrinsic, overload, register_jitable
 from scipy.integrate._ivp import dop853_coefficients as _c
 
 N_STAGES = _c.N_STAGES
@@ -55,6 +99,14 @@ RK_B = np.ascontiguousarray(_c.B)
 RK_C = np.ascontiguousarray(_c.C[:N_STAGES])
 RK_E3 = np.ascontiguousarray(_c.E3)
 RK_E5 = np.ascontiguousarray(_c.E5)
+
+PAYLOAD, ROTOR = 0, 1            # the body column of a damper row
+DAMPER_COLUMNS = ("body", "mass", "px", "py", "pz", "nx", "ny", "nz", "stiffness", "damping")
+SERIES_COLUMNS = ("H_X", "H_Y", "H_Z", "torque", "azimuth", "commanded_torque", "loop_input")
+
+# why a compiled run stopped (the third value of the entry points); OK is 0
+OK, MAX_STEPS, STEP_TOO_SMALL, NOT_FINITE, SINGULAR = 0, 1, 2, 3, 4
+_LINALG = {NOT_FINITE: "Array must not contain infs or NaNs.", SINGULAR: "Matrix is singular to machine precision."}
 
 
 class StateLayout(NamedTuple):
@@ -65,13 +117,23 @@ class StateLayout(NamedTuple):
     n_modes, n_controller : int
         Number of flexible modes m and of controller states k.
     has_damper : bool
-        Whether the damper's u, u' are in the state.
+        Whether any damper is in the state (``n_dampers > 0``).
     quaternion, omega, rotor_rate, q, qdot, controller, damper_u, damper_udot : int
         Start offsets: quaternion [w, x, y, z] (4), payload body rates (3), rotor inertial spin
-        rate (1), modal coordinates (m), modal rates (m), controller states (k), damper
-        displacement and rate (1 each; equal to ``size`` without a damper).
+        rate (1), modal coordinates (m), modal rates (m), controller states (k), and the first
+        damper's displacement and rate; damper j's are at ``damper_u + 2 j`` and
+        ``damper_udot + 2 j`` (pairs (u_j, u_j'), :meth:`damper`).
     size : int
         Length of the state vector.
+    n_dampers : int
+        Number of dampers nd (both bodies).
+    has_rotor_angle, has_motor_lag : bool
+        Whether the relative rotor angle phi (iff a rotor damper exists) and the motor torque T_m
+        (iff the motor has a time constant) are in the state.
+    rotor_angle, motor_torque : int
+        Their offsets (each equal to the next block's start when absent).
+    n_unknowns : int
+        Size of the linear system solved per call: 3 + m + nd, plus 1 (w_s') with a rotor damper.
     """
 
     n_modes: int
@@ -86,108 +148,210 @@ class StateLayout(NamedTuple):
     damper_u: int
     damper_udot: int
     size: int
+    n_dampers: int
+    has_rotor_angle: bool
+    has_motor_lag: bool
+    rotor_angle: int
+    motor_torque: int
+    n_unknowns: int
 
     def span(self, block: str) -> slice:
-        """The slice of ``block`` (a field name above) in the state vector (Python side only)."""
+        """The slice of ``block`` (a field name above, or ``dampers`` for all the pairs) in the state
+        vector (Python side only); ``damper_u`` / ``damper_udot`` step over the pairs."""
+        end = self.damper_u + 2 * self.n_dampers
+        if block == "damper_u":
+            return slice(self.damper_u, end, 2)
+        if block == "damper_udot":
+            return slice(self.damper_udot, end + 1 if self.n_dampers else self.damper_udot, 2)
+        if block == "dampers":
+            return slice(self.damper_u, end)
         length = {"quaternion": 4, "omega": 3, "rotor_rate": 1, "q": self.n_modes, "qdot": self.n_modes,
-                  "controller": self.n_controller, "damper_u": int(self.has_damper),
-                  "damper_udot": int(self.has_damper)}[block]
+                  "controller": self.n_controller, "rotor_angle": int(self.has_rotor_angle),
+                  "motor_torque": int(self.has_motor_lag)}[block]
         start = getattr(self, block)
         return slice(start, start + length)
 
+    def damper(self, j: int) -> tuple[int, int]:
+        """Offsets of damper ``j``'s displacement u_j and rate u_j'."""
+        if not 0 <= j < self.n_dampers:
+            raise IndexError(f"damper {j} of {self.n_dampers}")
+        return self.damper_u + 2 * j, self.damper_udot + 2 * j
 
-def state_layout(n_modes: int, n_controller: int, has_damper: bool) -> StateLayout:
+
+def state_layout(n_modes: int, n_controller: int, n_dampers=0, rotor_angle: bool = False,
+                 motor_lag: bool = False) -> StateLayout:
     """The state layout of a vehicle with ``n_modes`` flexible modes, ``n_controller`` controller
-    states and (``has_damper``) one damper degree of freedom.
+    states, ``n_dampers`` dampers (True counts as one), and optionally the rotor angle and the
+    motor torque states.
 
     Parameters
     ----------
     n_modes, n_controller : int
         m and k.
-    has_damper : bool
-        Whether u, u' follow the controller states.
+    n_dampers : int or bool
+        nd; the pairs (u_j, u_j') follow the controller states.
+    rotor_angle, motor_lag : bool
+        Whether phi (a rotor damper exists) and T_m (the motor has a time constant) follow them.
 
     Returns
     -------
     StateLayout
         The named offsets.
     """
-    m, k = int(n_modes), int(n_controller)
+    m, k, nd = int(n_modes), int(n_controller), int(n_dampers)
+    if min(m, k, nd) < 0:
+        raise ValueError(f"negative block size: {m} modes, {k} controller states, {nd} dampers")
     q = 8
     xc = q + 2 * m
     u = xc + k
-    nd = 2 if has_damper else 0
-    return StateLayout(m, k, bool(has_damper), 0, 4, 7, q, q + m, xc, u, u + 1, u + nd)
+    ra = u + 2 * nd
+    mt = ra + int(bool(rotor_angle))
+    size = mt + int(bool(motor_lag))
+    return StateLayout(m, k, nd > 0, 0, 4, 7, q, q + m, xc, u, u + 1, size, nd, bool(rotor_angle), bool(motor_lag),
+                       ra, mt, 3 + m + nd + int(bool(rotor_angle)))
 
 
 class Params(NamedTuple):
     """Parameters of :func:`rhs` (SI, all float64; numba compiles them as a named tuple).
 
+    The arrays come first (:data:`_ARRAYS`), then the rotor-damper count, the scalars
+    (:data:`_SCALARS`) and the layout: the order in which :func:`_dop853_batch` rebuilds one run's
+    parameters from the stacked batch.
+
     Attributes
     ----------
     J : ndarray (3, 3)
-        Rigid inertia matrix about the centre of mass, payload frame (damper mass at rest removed).
-    Izz_rotor : float
-        Rotor spin-axis inertia Izz^R.
+        Rigid inertia matrix about the centre of mass, payload frame (the damper masses at rest
+        removed; module docstring).
     delta, zeta, omega_f : ndarray (m,)
         Modal coupling delta_i (sqrt of the effective inertia), structural damping ratio and
         cantilever frequency (rad/s) of each flexible mode.
     Ac, Cc : ndarray (k, k), (k,)
         Controller state matrix and output row (the input enters the first state).
+    dampers : ndarray (nd, 10)
+        One row per damper: body (0 payload, 1 rotor), mass (kg), rest point (3, m, in its body's
+        frame), unit axis (3), stiffness (N/m), damping (N s/m) (:data:`DAMPER_COLUMNS`).
+    rotor_dampers : int or None
+        The number of dampers on the rotor; None when there is none: the compiled model then leaves
+        out the rotor-damper terms (a vehicle with a rotor damper compiles its own specialisation,
+        the first time one is simulated).
+    Izz_rotor : float
+        Rigid rotor spin-axis inertia Izz^R (without the rotor dampers' point masses).
     Dc : float
         Controller feedthrough.
     controller_on : float
-        1.0 closes the loop, 0.0 opens it.
+        1.0 closes the pointing loop, 0.0 opens it.
     sigma : float
         Equivalent linear passive damping rate on the transverse rates (1/s).
-    damper_mass, damper_position, damper_axis, damper_stiffness, damper_damping
-        The damper (kg, m (3,), unit vector (3,), N/m, N s/m); mass 0 means no damper.
     torque_held : float
         External despin torque added to the loop's (a sampled-data controller's held output), N m.
+    torque_limit, rate_limit : float
+        Motor torque saturation (N m) and slew-rate limit of the lagged torque (N m/s); inf: none.
+    friction_viscous, friction_coulomb, coulomb_rate : float
+        Bearing friction f_v (N m s/rad), f_c (N m) and the smooth Coulomb model's rate w_c (rad/s).
+    motor_time_constant : float
+        Motor lag tau_m (s); 0: none (then ``layout.has_motor_lag`` is False).
+    sensor_bias : float
+        Azimuth sensor bias (rad), added to psi in the loop's input.
+    rate_gain, rate_target : float
+        Acquisition rate loop K_r (N m s/rad) and its payload z rate target (rad/s).
     layout : StateLayout
         Where each block of the state sits.
     """
 
     J: np.ndarray
-    Izz_rotor: float
     delta: np.ndarray
     zeta: np.ndarray
     omega_f: np.ndarray
     Ac: np.ndarray
     Cc: np.ndarray
+    dampers: np.ndarray
+    rotor_dampers: int | None
+    Izz_rotor: float
     Dc: float
     controller_on: float
     sigma: float
-    damper_mass: float
-    damper_position: np.ndarray
-    damper_axis: np.ndarray
-    damper_stiffness: float
-    damper_damping: float
     torque_held: float
+    torque_limit: float
+    rate_limit: float
+    friction_viscous: float
+    friction_coulomb: float
+    coulomb_rate: float
+    motor_time_constant: float
+    sensor_bias: float
+    rate_gain: float
+    rate_target: float
     layout: StateLayout
+
+    # the first damper's numbers, as the single-damper model named them (0 / zeros without one)
+    def _first(self, i, n=1):
+        if self.dampers.shape[0] == 0:
+            return 0.0 if n == 1 else np.zeros(n)
+        return float(self.dampers[0, i]) if n == 1 else self.dampers[0, i:i + n].copy()
+
+    @property
+    def damper_mass(self) -> float:
+        """The first damper's mass (kg; 0 without a damper)."""
+        return self._first(1)
+
+    @property
+    def damper_position(self) -> np.ndarray:
+        """The first damper's rest point (m)."""
+        return self._first(2, 3)
+
+    @property
+    def damper_axis(self) -> np.ndarray:
+        """The first damper's unit axis."""
+        return self._first(5, 3)
+
+    @property
+    def damper_stiffness(self) -> float:
+        """The first damper's stiffness (N/m)."""
+        return self._first(8)
+
+    @property
+    def damper_damping(self) -> float:
+        """The first damper's damping (N s/m)."""
+        return self._first(9)
+
+
+_ARRAYS = Params._fields[:7]
+_SCALARS = Params._fields[8:-1]
+NO_MOTOR = (math.inf, math.inf, 0.0, 0.0, 1e-3, 0.0)    # the ideal motor of :func:`pack`'s ``motor``
 
 
 def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.0, *,
          damper_mass=0.0, damper_position=(0.0, 0.0, 0.0), damper_axis=(0.0, 0.0, 1.0),
-         damper_stiffness=0.0, damper_damping=0.0, torque_held=0.0) -> Params:
+         damper_stiffness=0.0, damper_damping=0.0, dampers=None, motor=None, sensor_bias=0.0,
+         rate_gain=0.0, rate_target=0.0, torque_held=0.0) -> Params:
     """Parameters of :func:`rhs` as a :class:`Params` named tuple (plain floats and arrays, SI).
 
     Parameters
     ----------
     J : array_like (3, 3)
-        Rigid inertia matrix (kg m^2).
+        Rigid inertia matrix (kg m^2; the module docstring says what is removed from the vehicle's).
     Izz_rotor : float
-        Rotor spin-axis inertia (kg m^2).
+        Rigid rotor spin-axis inertia (kg m^2).
     delta, zeta, omega_f : array_like (m,)
         Modal couplings (sqrt(kg m^2)), structural damping ratios, cantilever frequencies (rad/s).
     Ac, Cc, Dc
-        Controller realisation: x_c' = Ac x_c + e_1 psi, G psi = Cc x_c + Dc psi.
+        Controller realisation: x_c' = Ac x_c + e_1 psi_c, G psi_c = Cc x_c + Dc psi_c.
     controller_on : float or bool
-        Close the loop (1) or open it (0).
+        Close the pointing loop (1) or open it (0).
     sigma : float
         Equivalent passive damping rate (1/s).
     damper_mass, damper_position, damper_axis, damper_stiffness, damper_damping
-        The damper's numbers (kg, m, unit axis, N/m, N s/m); ``damper_mass = 0`` means none.
+        One payload damper's numbers (kg, m, unit axis, N/m, N s/m); ``damper_mass = 0`` means none.
+    dampers : array_like (nd, 10), optional
+        Any number of dampers, rows [body (0 payload / 1 rotor), mass, px, py, pz, nx, ny, nz,
+        stiffness, damping]; not together with ``damper_mass``.
+    motor : tuple, optional
+        (torque_limit, rate_limit, friction_viscous, friction_coulomb, coulomb_rate, time_constant)
+        (N m, N m/s, N m s/rad, N m, rad/s, s; inf allowed for the limits); None: :data:`NO_MOTOR`.
+    sensor_bias : float
+        Azimuth sensor bias (rad).
+    rate_gain, rate_target : float
+        Acquisition rate loop: T_c += -rate_gain (w_z - rate_target) (N m s/rad, rad/s).
     torque_held : float
         An external despin torque added to the loop's (N m).
 
@@ -195,16 +359,44 @@ def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.
     -------
     Params
         With ``layout`` = :func:`state_layout` of these sizes.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: a malformed damper table, a damper axis not of unit length, a
+        non-positive mass or torque limit, a rate limit without a time constant.
     """
     f = lambda x: np.array(x, dtype=np.float64, order="C")  # noqa: E731   (writable: one compiled type)
     Cc = f(Cc).reshape(-1)
     k = Cc.size
     delta = f(delta).reshape(-1)
-    dm = float(damper_mass)
-    return Params(f(J), float(Izz_rotor), delta, f(zeta).reshape(-1), f(omega_f).reshape(-1),
-                  f(np.atleast_2d(Ac).reshape(k, k)), Cc, float(Dc), float(controller_on), float(sigma),
-                  dm, f(damper_position).reshape(3), f(damper_axis).reshape(3), float(damper_stiffness),
-                  float(damper_damping), float(torque_held), state_layout(delta.size, k, dm > 0.0))
+    if dampers is not None and float(damper_mass) != 0.0:
+        raise ValueError("dampers: give either the dampers table or the damper_* numbers, not both")
+    if dampers is None:
+        dampers = [] if float(damper_mass) == 0.0 else [
+            [PAYLOAD, damper_mass, *f(damper_position).reshape(3), *f(damper_axis).reshape(3), damper_stiffness,
+             damper_damping]]
+    D = np.atleast_2d(f(dampers)) if np.size(dampers) else np.zeros((0, len(DAMPER_COLUMNS)))
+    if D.ndim != 2 or D.shape[1] != len(DAMPER_COLUMNS):
+        raise ValueError(f"dampers: expected a (nd, {len(DAMPER_COLUMNS)}) table, got shape {np.shape(dampers)}")
+    if D.shape[0] and not (np.all(np.isfinite(D)) and np.all(np.isin(D[:, 0], (PAYLOAD, ROTOR)))
+                           and np.all(D[:, 1] > 0) and np.all(D[:, 8:] >= 0)):
+        raise ValueError("dampers: each row needs body 0 or 1, a positive mass, non-negative stiffness and "
+                         "damping, finite numbers")
+    if D.shape[0] and np.max(np.abs(np.sqrt(np.sum(D[:, 5:8] ** 2, axis=1)) - 1.0)) > 1e-9:
+        raise ValueError("dampers: each axis must be a unit vector")
+    lim, rate, fv, fc, wc, tau = (float(x) for x in (NO_MOTOR if motor is None else motor))
+    if not lim > 0 or not rate > 0:
+        raise ValueError("motor: torque_limit and rate_limit must be positive (inf: none)")
+    if not (tau >= 0 and math.isfinite(tau)) or (rate != math.inf and tau == 0.0):
+        raise ValueError("motor: rate_limit needs a time_constant > 0 (a finite one, >= 0)")
+    if not (math.isfinite(fv) and math.isfinite(fc) and fv >= 0 and fc >= 0 and wc > 0):
+        raise ValueError("motor: friction_viscous and friction_coulomb must be >= 0, coulomb_rate > 0")
+    n_rotor = int(np.sum(D[:, 0] == ROTOR))
+    return Params(f(J), delta, f(zeta).reshape(-1), f(omega_f).reshape(-1), f(np.atleast_2d(Ac).reshape(k, k)), Cc,
+                  D, n_rotor or None, float(Izz_rotor), float(Dc), float(controller_on), float(sigma),
+                  float(torque_held), lim, rate, fv, fc, wc, tau, float(sensor_bias), float(rate_gain),
+                  float(rate_target), state_layout(delta.size, k, D.shape[0], n_rotor > 0, tau > 0.0))
 
 
 # --- the compiled part ---------------------------------------------------------------------------
@@ -212,6 +404,7 @@ def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.
 # counting; the helpers are compiled into their one caller, not as cached dispatchers of their own.
 _KERNEL = {"error_model": "numpy", "no_cfunc_wrapper": True, "_nrt": False}
 _ENTRY = dict(_KERNEL, cache=True)
+_BATCH = dict(_KERNEL, cache=True, parallel=True)
 _KIND_D = ord("d")
 
 
@@ -303,36 +496,127 @@ else:
 
 
 @register_jitable(**_KERNEL)
-def _rhs_into(t, y, P, dy, W, ipiv):
-    """dy = dy/dt of the nonlinear model (the module docstring's equations). The scratch W
-    (:func:`_buffers`) holds H (3), r (3), the damper's share of dH/dt (3), the mass matrix M
-    (nd x nd, Fortran order: M[i, j] at i + nd * j) and the right-hand side b (nd), which the
-    solve turns into the accelerations; ipiv holds nd pivots. Raises LinAlgError when the state is
-    not finite. Every local is assigned once (numba's SSA reconstruction is costly to compile)."""
+def _azimuth(y, i):
+    """Azimuth psi of the payload x-axis about inertial Z from the quaternion at ``y[i:i + 4]``."""
+    qw, qx, qy, qz = y[i], y[i + 1], y[i + 2], y[i + 3]
+    return math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def _rotor_damper(R, j, y, P, M, G, b, ns):
+    """Rotor damper j's terms (module docstring): m r x (dOmega x r) and m u'' r x n_p into the
+    momentum rows (dOmega = (w_x', w_y', w_s')), their z part into the rotor row ns - 1, its own
+    row into M (Fortran order); m r x kappa into G[3j:3j+3]; its right-hand side into b. ``R`` is
+    ``P.rotor_dampers``: compiled as nothing when it is None (no damper on the rotor), so that the
+    model without rotor dampers does not compile these terms."""
     L = P.layout
-    m, k, damper = L.n_modes, L.n_controller, L.has_damper
-    J, dl, zt, wf = P.J, P.delta, P.zeta, P.omega_f
+    D = P.dampers
+    w0, w1, w2, ws = y[L.omega], y[L.omega + 1], y[L.omega + 2], y[L.rotor_rate]
+    dm, jd, js = D[j, 1], 3 + L.n_modes + j, ns - 1
+    u, ud = y[L.damper_u + 2 * j], y[L.damper_udot + 2 * j]
+    cp, sp = math.cos(y[L.rotor_angle]), math.sin(y[L.rotor_angle])
+    e0, e1 = D[j, 2] + u * D[j, 5], D[j, 3] + u * D[j, 6]       # b + u n, rotor frame
+    r0, r1, r2 = cp * e0 - sp * e1, sp * e0 + cp * e1, D[j, 4] + u * D[j, 7]
+    n0, n1, n2 = cp * D[j, 5] - sp * D[j, 6], sp * D[j, 5] + cp * D[j, 6], D[j, 7]
+    p = ws - w2                                                   # phi'
+    a0, a1, a2 = w1 * r2 - ws * r1, ws * r0 - w0 * r2, w0 * r1 - w1 * r0        # Omega x r
+    v0, v1 = -p * r1, p * r0                                      # (Omega - w) x r (no z part)
+    t = 2.0 * ud
+    k0 = -ws * v1 + (w1 * a2 - w2 * a1) + t * (w1 * n2 - ws * n1)      # kappa
+    k1 = ws * v0 + (w2 * a0 - w0 * a2) + t * (ws * n0 - w0 * n2)
+    k2 = (w0 * v1 - w1 * v0) + (w0 * a1 - w1 * a0) + t * (w0 * n1 - w1 * n0)
+    rn0, rn1, rn2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0     # r x n_p
+    rsq = r0 * r0 + r1 * r1 + r2 * r2
+    i00, i11, i22 = dm * (rsq - r0 * r0), dm * (rsq - r1 * r1), dm * (rsq - r2 * r2)
+    i01, i02, i12 = -dm * r0 * r1, -dm * r0 * r2, -dm * r1 * r2
+    M[0] += i00                 # columns w_x', w_y', w_s' of the momentum rows and of the rotor row
+    M[1] += i01
+    M[2] += i02
+    M[js] += i02
+    M[ns] += i01
+    M[1 + ns] += i11
+    M[2 + ns] += i12
+    M[js + ns] += i12
+    M[ns * js] += i02
+    M[1 + ns * js] += i12
+    M[2 + ns * js] += i22
+    M[js + ns * js] += i22
+    M[ns * jd] = M[jd] = dm * rn0                                  # u'' column, own row
+    M[1 + ns * jd] = M[jd + ns] = dm * rn1
+    M[2 + ns * jd] = M[js + ns * jd] = M[jd + ns * js] = dm * rn2
+    M[jd + ns * jd] = dm
+    G[3 * j] = dm * (r1 * k2 - r2 * k1)                            # m r x kappa
+    G[3 * j + 1] = dm * (r2 * k0 - r0 * k2)
+    G[3 * j + 2] = dm * (r0 * k1 - r1 * k0)
+    b[jd] = -D[j, 8] * u - D[j, 9] * ud - dm * (n0 * k0 + n1 * k1 + n2 * k2)
+
+
+def _nothing(R, j, y, P, M, G, b, ns):
+    return None
+
+
+@overload(_rotor_damper, jit_options=_KERNEL, strict=False)
+def _rotor_damper_typed(R, j, y, P, M, G, b, ns):
+    """:func:`_rotor_damper` compiled, or nothing at all when ``R`` is None."""
+    return _nothing if isinstance(R, types.NoneType) else _rotor_damper
+
+
+def _row(x, i):
+    """x[i], or None for None (a run's optional parameter in :func:`_dop853_batch`)."""
+    return None if x is None else x[i]
+
+
+@overload(_row, jit_options=_KERNEL, strict=False)
+def _row_typed(x, i):
+    return (lambda x, i: None) if isinstance(x, types.NoneType) else (lambda x, i: x[i])
+
+
+@register_jitable(**_KERNEL)
+def _rhs_into(t, y, P, dy, W, ipiv):
+    """dy = dy/dt of the nonlinear model (the module docstring's equations); returns OK, or
+    NOT_FINITE / SINGULAR (np.linalg.solve's errors) when the system cannot be solved. The scratch
+    W (:func:`_buffers`) holds H (3), r (3), the dampers' rate terms G (3 per damper, at least 3),
+    the mass matrix M (ns x ns, Fortran order: M[i, j] at i + ns * j), the right-hand side b (ns),
+    which the solve turns into the accelerations, and the sensor's hold (flag, value); ipiv holds
+    ns pivots. Every local is assigned once (numba's SSA reconstruction is costly to compile)."""
+    L = P.layout
+    m, k, nd, rot = L.n_modes, L.n_controller, L.n_dampers, L.has_rotor_angle
+    J, dl, zt, wf, D = P.J, P.delta, P.zeta, P.omega_f, P.dampers
     iq, io, iqm, iqd, ic = L.quaternion, L.omega, L.q, L.qdot, L.controller
     qw, qx, qy, qz = y[iq], y[iq + 1], y[iq + 2], y[iq + 3]
     w0, w1, w2 = y[io], y[io + 1], y[io + 2]
-    nd = 3 + m + damper
-    H, r, G, M, b = W[0:3], W[3:6], W[6:9], W[9:9 + nd * nd], W[9 + nd * nd:9 + nd * nd + nd]
+    ns = L.n_unknowns
+    js = ns - 1                                   # w_s' (with a rotor damper)
+    g = 6 + (3 * nd if nd > 1 else 3)
+    H, r, G, M, b = W[0:3], W[3:6], W[6:g], W[g:g + ns * ns], W[g + ns * ns:g + ns * ns + ns]
+    hold = W[g + ns * ns + ns:g + ns * ns + ns + 2]
     xc = y[ic:ic + k]
-    psi = math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
-    T = -P.controller_on * (_dot(P.Cc, xc) + P.Dc * psi) + P.torque_held
-    # H, the total angular momentum (:func:`momentum_body`)
+    # the loop's input, the commanded torque, the motor, the bearing friction (module docstring)
+    psi = _azimuth(y, iq)
+    psi_c = hold[1] if hold[0] != 0.0 else (psi + P.sensor_bias if P.sensor_bias != 0.0 else psi)
+    tl = -P.controller_on * (_dot(P.Cc, xc) + P.Dc * psi_c) + P.torque_held
+    tc = tl - P.rate_gain * (w2 - P.rate_target) if P.rate_gain != 0.0 else tl
+    lim = P.torque_limit
+    ts = lim if tc > lim else (-lim if tc < -lim else tc)        # clip, the identity for lim = inf
+    tm = y[L.motor_torque] if L.has_motor_lag else ts
+    wr = y[L.rotor_rate] - w2
+    fr = P.friction_viscous != 0.0 or P.friction_coulomb != 0.0
+    T = tm + (P.friction_viscous * wr + P.friction_coulomb * math.tanh(wr / P.coulomb_rate)) if fr else tm
+    # H, the total angular momentum (:func:`momentum_body`) without the rotor dampers
     _matvec(J, y[io:io + 3], H)
     H[2] += P.Izz_rotor * y[L.rotor_rate] + _dot(dl, y[iqd:iqd + m])
-    for i0 in range(nd * nd):
+    for i0 in range(ns * ns):
         M[i0] = 0.0
     for i1 in range(3):
         for j1 in range(3):
-            M[i1 + nd * j1] = J[i1, j1]
-    if damper:
-        dm, dn, dp = P.damper_mass, P.damper_axis, P.damper_position
-        u, ud, jd = y[L.damper_u], y[L.damper_udot], 3 + m
+            M[i1 + ns * j1] = J[i1, j1]
+    for j in range(nd):
+        if D[j, 0] != PAYLOAD:
+            _rotor_damper(P.rotor_dampers, j, y, P, M, G, b, ns)
+            continue
+        dm, dn = D[j, 1], D[j, 5:8]
+        u, ud, jd = y[L.damper_u + 2 * j], y[L.damper_udot + 2 * j], 3 + m + j
         n0, n1, n2 = dn[0], dn[1], dn[2]
-        r0, r1, r2 = dp[0] + u * n0, dp[1] + u * n1, dp[2] + u * n2
+        r0, r1, r2 = D[j, 2] + u * n0, D[j, 3] + u * n1, D[j, 4] + u * n2
         a0, a1, a2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0        # w x r
         c0, c1, c2 = w1 * n2 - w2 * n1, w2 * n0 - w0 * n2, w0 * n1 - w1 * n0        # w x n
         rn0, rn1, rn2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0     # r x n
@@ -342,123 +626,134 @@ def _rhs_into(t, y, P, dy, W, ipiv):
         r[0], r[1], r[2] = r0, r1, r2
         rsq = _dot(r, r)
         M[0] += dm * (rsq - r0 * r0)                          # m (|r|^2 I - r r^T)
-        M[nd] += dm * (0.0 - r0 * r1)
-        M[2 * nd] += dm * (0.0 - r0 * r2)
+        M[ns] += dm * (0.0 - r0 * r1)
+        M[2 * ns] += dm * (0.0 - r0 * r2)
         M[1] += dm * (0.0 - r1 * r0)
-        M[1 + nd] += dm * (rsq - r1 * r1)
-        M[1 + 2 * nd] += dm * (0.0 - r1 * r2)
+        M[1 + ns] += dm * (rsq - r1 * r1)
+        M[1 + 2 * ns] += dm * (0.0 - r1 * r2)
         M[2] += dm * (0.0 - r2 * r0)
-        M[2 + nd] += dm * (0.0 - r2 * r1)
-        M[2 + 2 * nd] += dm * (rsq - r2 * r2)
-        M[nd * jd] = M[jd] = dm * rn0                          # m r x n, both sides
-        M[1 + nd * jd] = M[jd + nd] = dm * rn1
-        M[2 + nd * jd] = M[jd + 2 * nd] = dm * rn2
-        M[jd + nd * jd] = dm
+        M[2 + ns] += dm * (0.0 - r2 * r1)
+        M[2 + 2 * ns] += dm * (rsq - r2 * r2)
+        M[ns * jd] = M[jd] = dm * rn0                          # m r x n, both sides
+        M[1 + ns * jd] = M[jd + ns] = dm * rn1
+        M[2 + ns * jd] = M[jd + 2 * ns] = dm * rn2
+        M[jd + ns * jd] = dm
         s = dm * ud
-        G[0] = s * ((n1 * a2 - n2 * a1) + (r1 * c2 - r2 * c1))   # m u' (n x (w x r) + r x (w x n))
-        G[1] = s * ((n2 * a0 - n0 * a2) + (r2 * c0 - r0 * c2))
-        G[2] = s * ((n0 * a1 - n1 * a0) + (r0 * c1 - r1 * c0))
+        G[3 * j] = s * ((n1 * a2 - n2 * a1) + (r1 * c2 - r2 * c1))   # m u' (n x (w x r) + r x (w x n))
+        G[3 * j + 1] = s * ((n2 * a0 - n0 * a2) + (r2 * c0 - r0 * c2))
+        G[3 * j + 2] = s * ((n0 * a1 - n1 * a0) + (r0 * c1 - r1 * c0))
         r[0], r[1], r[2] = w1 * a2 - w2 * a1, w2 * a0 - w0 * a2, w0 * a1 - w1 * a0    # w x (w x r)
-        b[jd] = -P.damper_stiffness * u - P.damper_damping * ud - dm * _dot(dn, r)
+        b[jd] = -D[j, 8] * u - D[j, 9] * ud - dm * _dot(dn, r)
     b[0] = -(w1 * H[2] - w2 * H[1])              # -(omega x H)
     b[1] = -(w2 * H[0] - w0 * H[2])
     b[2] = -(w0 * H[1] - w1 * H[0])
-    b[2] += T
+    if rot:                                      # w_s' an unknown: the rotor row
+        M[2 + ns * js] += P.Izz_rotor
+        M[js + ns * js] += P.Izz_rotor
+        b[js] = -T
+    else:                                        # w_s' = -T / Izz^R eliminated
+        b[2] += T
     # equivalent linear passive damping (not momentum conserving): -J_T sigma omega_t
     b[0] -= P.sigma * J[0, 0] * w0
     b[1] -= P.sigma * J[1, 1] * w1
-    if damper:
-        b[0] -= G[0]
-        b[1] -= G[1]
-        b[2] -= G[2]
+    for j3 in range(nd):
+        b[0] -= G[3 * j3]
+        b[1] -= G[3 * j3 + 1]
+        b[2] -= G[3 * j3 + 2]
+        if D[j3, 0] != PAYLOAD:
+            b[js] -= G[3 * j3 + 2]
     for i3 in range(m):
-        M[2 + nd * (3 + i3)] = dl[i3]
-        M[3 + i3 + nd * 2] = dl[i3]
-        M[3 + i3 + nd * (3 + i3)] = 1.0
+        M[2 + ns * (3 + i3)] = dl[i3]
+        M[3 + i3 + ns * 2] = dl[i3]
+        M[3 + i3 + ns * (3 + i3)] = 1.0
         b[3 + i3] = -2.0 * zt[i3] * wf[i3] * y[iqd + i3] - wf[i3] * wf[i3] * y[iqm + i3]
-    for i5 in range(nd * nd):                    # np.linalg.solve's checks and errors
+    for i5 in range(ns * ns):                    # np.linalg.solve's checks
         if not math.isfinite(M[i5]):
-            raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
-    for i6 in range(nd):
+            return NOT_FINITE
+    for i6 in range(ns):
         if not math.isfinite(b[i6]):
-            raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
-    if _gesv(nd, M, b, ipiv) != 0:
-        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+            return NOT_FINITE
+    if _gesv(ns, M, b, ipiv) != 0:
+        return SINGULAR
     dy[iq] = 0.5 * (-qx * w0 - qy * w1 - qz * w2)
     dy[iq + 1] = 0.5 * (qw * w0 + qy * w2 - qz * w1)
     dy[iq + 2] = 0.5 * (qw * w1 + qz * w0 - qx * w2)
     dy[iq + 3] = 0.5 * (qw * w2 + qx * w1 - qy * w0)
     dy[io], dy[io + 1], dy[io + 2] = b[0], b[1], b[2]
-    dy[L.rotor_rate] = -T / P.Izz_rotor
+    dy[L.rotor_rate] = b[js] if rot else -T / P.Izz_rotor
     for i4 in range(m):
         dy[iqm + i4] = y[iqd + i4]
         dy[iqd + i4] = b[3 + i4]
     if k > 0:
         _matvec(P.Ac, xc, dy[ic:ic + k])
-        dy[ic] += psi
-    if damper:
-        dy[L.damper_u] = y[L.damper_udot]
-        dy[L.damper_udot] = b[3 + m]
+        dy[ic] += psi_c
+    for j4 in range(nd):
+        dy[L.damper_u + 2 * j4] = y[L.damper_udot + 2 * j4]
+        dy[L.damper_udot + 2 * j4] = b[3 + m + j4]
+    if rot:
+        dy[L.rotor_angle] = wr
+    if L.has_motor_lag:                          # T_m' = clip((T_s - T_m) / tau_m, +-rate_limit)
+        slew = (ts - y[L.motor_torque]) / P.motor_time_constant
+        dy[L.motor_torque] = P.rate_limit if slew > P.rate_limit else (-P.rate_limit if slew < -P.rate_limit
+                                                                       else slew)
+    return OK
 
 
-def azimuth(y, P):
-    """Sensed azimuth of the payload x-axis about the inertial Z (spin) axis, rad."""
-    i = P.layout.quaternion
-    qw, qx, qy, qz = (float(v) for v in y[i:i + 4])
-    return math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
-
-
-def torque(y, P):
-    """Despin motor torque on the payload T_z = -(C_c x_c + D_c psi) (0 with the loop off)."""
-    L = P.layout
-    xc = np.ascontiguousarray(y[L.controller:L.controller + L.n_controller], dtype=np.float64)
-    return float(-P.controller_on * (np.dot(P.Cc, xc) + P.Dc * azimuth(y, P)) + P.torque_held)
-
-
-def momentum_body(y, P):
-    """Total angular momentum about the centre of mass, payload-frame components."""
-    return _momentum(np.asarray(y, dtype=np.float64)[None, :], P)[0]
+@register_jitable(**_KERNEL)
+def _measure(y, P, k, noise, quantization):
+    """Sample k of the sensor: quantize(psi + bias + noise[k]) (no noise when ``noise`` is empty)."""
+    x = _azimuth(y, P.layout.quaternion) + P.sensor_bias
+    xn = x + noise[k] if noise.size > 0 else x
+    return quantization * np.rint(xn / quantization) if quantization > 0.0 else xn
 
 
 @njit(**_ENTRY)
-def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, Y, K, W, ipiv):
-    """:func:`integrate` into the arrays of :func:`_buffers`: Y (the samples), K (the stages, then
-    y, y_new, f and the stage's argument), W and ipiv (:func:`_rhs_into`). Returns (samples
-    reached, steps, ok, next step). With one sample it evaluates f = rhs(t_out[0], y0) into K only.
-    The compiled entry point: builtins min/max are spelled as the selects they compile to."""
+def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, every, noise, quantization, cols, Y, U, K, W, ipiv):
+    """DOP853 from ``y0`` sampled on ``t_out`` into Y (row j: the states ``cols`` at t_out[j]): the one
+    integrator loop, the compiled entry point of :func:`integrate`, :func:`integrate_sensed` and
+    :func:`rhs` (one specialisation), and what :func:`_dop853_batch` runs per run.
+
+    K holds the stages (the last one at y_new), then y, a spare row, f and the stage's argument; W and
+    ipiv are :func:`_rhs_into`'s scratch (the sensor hold in W's last two places). With ``every``
+    > 0 the sensor is sampled at t_out[0], t_out[every], ... (:func:`_measure`, noise[k] for sample
+    k) and held into the loop, and U[j] gets the loop's input at t_out[j]. Returns (samples
+    reached, steps, status, next step); status OK, MAX_STEPS, STEP_TOO_SMALL or the right-hand
+    side's. With one sample it evaluates f = rhs(t_out[0], y0) into K only. Builtins min/max are
+    spelled as the selects they compile to.
+    """
     n = y0.size
     S = N_STAGES
-    y, y_new, f, ys = K[S + 1], K[S + 2], K[S + 3], K[S + 4]
+    nc = cols.size
+    y, f, ys = K[S + 1], K[S + 3], K[S + 4]
+    hold = W[W.size - 2:W.size]
+    hold[0] = 1.0 if every > 0 else 0.0
     for i0 in range(n):
-        Y[0, i0] = y[i0] = y0[i0]
+        y[i0] = y0[i0]
     t = t_out[0]
-    _rhs_into(t, y, P, f, W, ipiv)
     h = h0
     steps = 0
-    for j in range(1, t_out.size):
+    for j in range(t_out.size):
         t_end = t_out[j]
         while t < t_end:
             if steps >= max_steps:
-                return j, steps, False, h
+                return j, steps, MAX_STEPS, h
             rest = t_end - t
             hh = rest if rest < h else h                    # min(h, rest)
             last = hh >= rest
             for i1 in range(n):
                 K[0, i1] = f[i1]
-            for s in range(1, S):
+            for s in range(1, S + 1):                        # the stages, then y_new (stage S) and f there
                 for i2 in range(n):
                     d = 0.0
                     for q in range(s):
-                        if RK_A[s, q] != 0.0:
+                        if s < S and RK_A[s, q] != 0.0:
                             d += RK_A[s, q] * K[q, i2]
+                        elif s == S:
+                            d += RK_B[q] * K[q, i2]
                     ys[i2] = y[i2] + hh * d
-                _rhs_into(t + RK_C[s] * hh, ys, P, K[s], W, ipiv)
-            for i3 in range(n):
-                inc = 0.0
-                for q3 in range(S):
-                    inc += RK_B[q3] * K[q3, i3]
-                y_new[i3] = y[i3] + hh * inc
-            _rhs_into(t + hh, y_new, P, K[S], W, ipiv)
+                st = _rhs_into(t + (RK_C[s] * hh if s < S else hh), ys, P, K[s], W, ipiv)
+                if st != OK:
+                    return j, steps, st, h
             e5n = 0.0
             e3n = 0.0
             for i4 in range(n):
@@ -467,7 +762,7 @@ def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, Y, K, W, ipiv):
                 for q4 in range(S + 1):
                     e5 += RK_E5[q4] * K[q4, i4]
                     e3 += RK_E3[q4] * K[q4, i4]
-                a, c = abs(y[i4]), abs(y_new[i4])
+                a, c = abs(y[i4]), abs(ys[i4])
                 scale = atol + (a if a >= c or a != a else c) * rtol     # np.maximum (NaN first)
                 e5n += (e5 / scale) * (e5 / scale)
                 e3n += (e3 / scale) * (e3 / scale)
@@ -477,8 +772,8 @@ def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, Y, K, W, ipiv):
                 grow = 10.0 if err == 0.0 else 0.9 * err ** -0.125
                 factor = grow if grow < 10.0 else 10.0          # min(10, grow)
                 t = t_end if last else t + hh
-                y, y_new = y_new, y
                 for i5 in range(n):
+                    y[i5] = ys[i5]
                     f[i5] = K[S, i5]
                 if not last or factor < 1.0:
                     h = hh * factor
@@ -486,17 +781,67 @@ def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, Y, K, W, ipiv):
                 shrink = 0.9 * err ** -0.125
                 h = hh * (shrink if shrink > 0.2 else 0.2)      # max(0.2, shrink)
             if h < 1e-14 * (1.0 if 1.0 > abs(t) else abs(t)):   # max(|t|, 1)
-                return j, steps, False, h
-        for i6 in range(n):
-            Y[j, i6] = y[i6]
-    return t_out.size, steps, True, h
+                return j, steps, STEP_TOO_SMALL, h
+        for i6 in range(nc):
+            Y[j, i6] = y[cols[i6]]
+        sample = every > 0 and j % every == 0
+        if sample:                                           # a new sample: f changes with the input
+            hold[1] = _measure(y, P, j // every, noise, quantization)
+        if j == 0 or sample:
+            st2 = _rhs_into(t, y, P, f, W, ipiv)
+            if st2 != OK:
+                return j + 1, steps, st2, h
+        if every > 0:
+            U[j] = hold[1]
+    return t_out.size, steps, OK, h
 
 
-def _buffers(P, n, samples):
-    """The arrays :func:`_dop853` fills: Y (samples x n), K (stages + 5 rows), W and ipiv (LAPACK ints)."""
-    nd = 3 + P.layout.n_modes + int(P.layout.has_damper)
-    return (np.empty((samples, n)), np.empty((N_STAGES + 5, n)), np.empty(9 + nd * nd + nd),
-            np.empty(nd, dtype=np.int32))
+@njit(**_BATCH)
+def _dop853_batch(Y0, t_out, J, delta, zeta, omega_f, Ac, Cc, dampers, rotor_dampers, F, layout, rtol, atol, h0,
+                  max_steps, every, noise, quantization, cols, Y, U, K, W, ipiv, out):
+    """N runs over numba's prange: run i's :class:`Params` rebuilt from row i of the stacked arrays
+    and of the scalars F (columns :data:`_SCALARS`), then :func:`_dop853` (the same compiled
+    code as a single run) into row i of the outputs and buffers; out[i] = (samples reached, steps,
+    status)."""
+    for i in prange(Y0.shape[0]):
+        P = Params(J[i], delta[i], zeta[i], omega_f[i], Ac[i], Cc[i], dampers[i], _row(rotor_dampers, i), F[i, 0],
+                   F[i, 1], F[i, 2], F[i, 3], F[i, 4], F[i, 5], F[i, 6], F[i, 7], F[i, 8], F[i, 9], F[i, 10],
+                   F[i, 11], F[i, 12], F[i, 13], layout)
+        j, steps, status, _ = _dop853(Y0[i], t_out, P, rtol, atol, h0, max_steps, every, noise[i], quantization[i],
+                                      cols, Y[i], U[i], K[i], W[i], ipiv[i])
+        out[i, 0] = j
+        out[i, 1] = steps
+        out[i, 2] = status
+
+
+def azimuth(y, P):
+    """Sensed azimuth of the payload x-axis about the inertial Z (spin) axis, rad (no bias)."""
+    i = P.layout.quaternion
+    qw, qx, qy, qz = (float(v) for v in y[i:i + 4])
+    return math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def torque(y, P, commanded: bool = False, loop_input=None):
+    """Despin torque on the payload: T_z actually applied (motor lag, saturation and friction
+    included; 0 with nothing on), or with ``commanded`` the loop's command T_c. ``loop_input``:
+    the controller's input psi_c when the sensor is sampled (:func:`integrate_sensed`)."""
+    u = None if loop_input is None else np.array([float(loop_input)])
+    return float(series(np.asarray(y, dtype=np.float64)[None, :], P, u)[0, 5 if commanded else 3])
+
+
+def momentum_body(y, P):
+    """Total angular momentum about the centre of mass, payload-frame components."""
+    return _momentum(np.asarray(y, dtype=np.float64)[None, :], P)[0]
+
+
+def _buffers(P, n, samples, runs=None, columns=None):
+    """The arrays :func:`_dop853` fills: Y (samples x columns, default n), U (samples), K (stages +
+    5 rows), W and ipiv (LAPACK ints); each with a leading axis of ``runs`` for :func:`_dop853_batch`."""
+    ns = P.layout.n_unknowns
+    nw = 6 + 3 * max(P.layout.n_dampers, 1) + ns * ns + ns + 2
+    lead = () if runs is None else (runs,)
+    return (np.empty(lead + (samples, n if columns is None else columns)), np.zeros(lead + (samples,)),
+            np.empty(lead + (N_STAGES + 5, n)), np.empty(lead + (nw,)), np.empty(lead + (ns,), dtype=np.int32))
 
 
 def _vector(x):
@@ -505,29 +850,56 @@ def _vector(x):
     return v if v.flags.writeable else v.copy()
 
 
+def _run(y0, t_out, P, rtol, atol, h0, max_steps, every=0, noise=None, quantization=0.0):
+    """One compiled run (:func:`_dop853`); raises np.linalg.LinAlgError when the state stops being
+    finite (as np.linalg.solve would). Returns (Y, U, K, samples reached, steps, status, h)."""
+    y0, t_out = _vector(y0), _vector(t_out)
+    if y0.size != P.layout.size:
+        raise ValueError(f"y0: {y0.size} states, the layout of P has {P.layout.size}")
+    Y, U, K, W, ipiv = _buffers(P, y0.size, t_out.size)
+    noise = np.zeros(0) if noise is None else _vector(noise)
+    j, steps, status, h = _dop853(y0, t_out, P, float(rtol), float(atol), float(h0), int(max_steps), int(every),
+                                  noise, float(quantization), np.arange(y0.size, dtype=np.int64), Y, U, K, W, ipiv)
+    if status in _LINALG:
+        raise np.linalg.LinAlgError(_LINALG[status])
+    return Y, U, K, j, steps, status, h
+
+
 def rhs(t, y, P):
-    """dy/dt of the nonlinear model (the module docstring's equations)."""
+    """dy/dt of the nonlinear model (the module docstring's equations), the loop's input psi + bias."""
     y = _vector(y)
-    Y, K, W, ipiv = _buffers(P, y.size, 1)
     if numba.config.DISABLE_JIT:        # interpreted (a baseline): the kernel itself, nothing around it
-        _rhs_into(float(t), y, P, K[0], W, ipiv)
+        _, _, K, W, ipiv = _buffers(P, y.size, 1)
+        W[-2:] = 0.0
+        status = _rhs_into(float(t), y, P, K[0], W, ipiv)
+        if status in _LINALG:
+            raise np.linalg.LinAlgError(_LINALG[status])
         return K[0]
-    _dop853(y, np.full(1, float(t)), P, 1.0, 1.0, 1.0, 0, Y, K, W, ipiv)       # f at t, no step
+    K = _run(y, np.full(1, float(t)), P, 1.0, 1.0, 1.0, 0)[2]          # f at t, no step
     return K[N_STAGES + 3].copy()
 
 
-def is_cached() -> bool:
+def is_cached(P=None, batch: bool = False) -> bool:
     """Whether numba's cache (``NUMBA_CACHE_DIR``, else ``__pycache__`` or the user's cache directory)
-    holds the compiled integrator for this source; if not, the first :func:`integrate` or
-    :func:`rhs` of the process compiles it (about 2 s) and caches it. True under
-    NUMBA_DISABLE_JIT, where nothing is compiled."""
-    cache = getattr(_dop853, "_cache", None)
+    holds the compiled single-run integrator (``batch``: the batch integrator) for this source and,
+    given ``P``, for its specialisation (with or without rotor dampers); if not, the first
+    :func:`integrate` or :func:`rhs` of the process compiles it (a few seconds;
+    :func:`integrate_batch` longer) and caches it. True under NUMBA_DISABLE_JIT, where nothing is
+    compiled."""
+    cache = getattr(_dop853_batch if batch else _dop853, "_cache", None)
     if cache is None:
         return True
-    try:      # numba's index of the cached specialisations, empty when missing or stale
-        return bool(cache._cache_file._load_index())
+    try:      # numba's index of the cached specialisations, keyed by (argument types, target), empty when stale
+        index = cache._cache_file._load_index()
     except Exception:             # a numba whose cache layout differs: say it is not cached
         return False
+    if P is None:
+        return bool(index)
+    if batch:    # the batch's signature: the rotor dampers (argument 9) are None or an int64 array
+        pos, want = 9, numba.typeof(None if P.rotor_dampers is None else np.zeros(1, dtype=np.int64))
+    else:
+        pos, want = 2, numba.typeof(P)
+    return any(len(key[0]) > pos and key[0][pos] == want for key in index)
 
 
 def integrate(y0, t_out, P, rtol, atol, h0, max_steps):
@@ -536,11 +908,141 @@ def integrate(y0, t_out, P, rtol, atol, h0, max_steps):
     Returns ``(Y, steps, ok, h)``; on failure Y holds the samples reached; ``h`` is the step the
     controller would take next, so that a run split into segments (:func:`integrate_segments`) takes
     the steps of one call. The arguments are converted to the one compiled specialisation's types.
+    Raises np.linalg.LinAlgError when the state stops being finite.
     """
-    y0, t_out = _vector(y0), _vector(t_out)
-    Y, K, W, ipiv = _buffers(P, y0.size, t_out.size)
-    j, steps, ok, h = _dop853(y0, t_out, P, float(rtol), float(atol), float(h0), int(max_steps), Y, K, W, ipiv)
-    return (Y if j == t_out.size else Y[:j]), steps, ok, h
+    Y, _, _, j, steps, status, h = _run(y0, t_out, P, rtol, atol, h0, max_steps)
+    return (Y if j == Y.shape[0] else Y[:j]), steps, status == OK, h
+
+
+def _sensor_arguments(samples, every, noise, quantization, runs=None):
+    """every (int >= 1), noise (float64, (K,) or (runs, K), K = (samples - 1) // every + 1 sensor
+    samples; empty: none) and quantization (float >= 0, or (runs,)) checked and converted."""
+    every = int(every)
+    if every < 1:
+        raise ValueError(f"every: the sensor samples every >= 1 output samples, got {every}")
+    n_samples = (samples - 1) // every + 1
+    shape = (n_samples,) if runs is None else (runs, n_samples)
+    if noise is None or np.size(noise) == 0:
+        noise = np.zeros(shape[:-1] + (0,))
+    else:
+        noise = np.ascontiguousarray(noise, dtype=np.float64)
+        if noise.ndim != len(shape) or noise.shape[:-1] != shape[:-1] or noise.shape[-1] < n_samples:
+            raise ValueError(f"noise: expected shape {shape} (one value per sensor sample), got {noise.shape}")
+        noise = np.ascontiguousarray(noise[..., :n_samples])
+    q = np.broadcast_to(np.asarray(0.0 if quantization is None else quantization, dtype=np.float64),
+                        shape[:-1]).copy()
+    if not np.all(q >= 0) or not np.all(np.isfinite(q)):
+        raise ValueError(f"quantization: a finite step >= 0 (0: none), got {quantization!r}")
+    return every, noise, q
+
+
+def integrate_sensed(y0, t_out, P, rtol, atol, h0, max_steps, every, noise=None, quantization=0.0):
+    """:func:`integrate` with the azimuth sensor sampled and held into the continuous controller.
+
+    The sensor is read at t_out[0], t_out[every], t_out[2 every], ...; sample k gives
+    psi_m = quantize(psi + bias + noise[k]) with quantize(x) = q round(x / q) (round half to even,
+    q = ``quantization``; 0: none), held (zero-order hold) as the loop's input until the next
+    sample, all inside the compiled loop.
+
+    Parameters
+    ----------
+    y0, t_out, P, rtol, atol, h0, max_steps
+        As :func:`integrate`.
+    every : int
+        Output samples per sensor sample (>= 1): the sample time is every (t_out[1] - t_out[0]) on
+        a uniform grid.
+    noise : array_like, optional
+        noise[k] (rad) added to sample k; at least (len(t_out) - 1) // every + 1 values; None: none.
+    quantization : float
+        The quantisation step q (rad).
+
+    Returns
+    -------
+    Y, steps, ok, h
+        As :func:`integrate`.
+    loop_input : ndarray
+        The measurement held at each output sample (the controller's input psi_c there), for
+        :func:`series`.
+    """
+    t_out = _vector(t_out)
+    every, noise, q = _sensor_arguments(t_out.size, every, noise, quantization)
+    Y, U, _, j, steps, status, h = _run(y0, t_out, P, rtol, atol, h0, max_steps, every, noise, float(q))
+    return (Y if j == Y.shape[0] else Y[:j]), steps, status == OK, h, U[:j]
+
+
+def integrate_batch(Y0, t_out, params, rtol, atol, h0, max_steps, every=0, noise=None, quantization=None,
+                    signals=None, loop_input=False):
+    """N runs in one compiled call, in parallel over numba's threads (prange over the runs).
+
+    Every run takes the arithmetic of :func:`integrate` (``every`` = 0) or :func:`integrate_sensed`
+    (``every`` >= 1), so a run's numbers are the same to the bit alone, in any batch and on any
+    number of threads.
+
+    Parameters
+    ----------
+    Y0 : array_like (N, n)
+        Initial states.
+    t_out : array_like (S,)
+        Output times, shared by the runs.
+    params : sequence of Params
+        One per run, all of one layout (n states).
+    rtol, atol, h0, max_steps
+        As :func:`integrate`, for each run.
+    every : int
+        0: the continuous loop; >= 1: the sampled sensor of :func:`integrate_sensed`.
+    noise : array_like (N, K), optional
+        Per run, the sensor noise of each sample (with ``every`` >= 1).
+    quantization : array_like (N,) or float, optional
+        Per run, the sensor's quantisation step.
+    signals : sequence of int, optional
+        The state columns to keep (memory: Y is (N, S, len(signals))); None: all n.
+    loop_input : bool
+        Also return the controller's input at each output sample, (N, S).
+
+    Returns
+    -------
+    Y : ndarray (N, S, n or len(signals))
+        The samples; NaN after a run stopped.
+    steps : ndarray (N,) int
+        Steps taken per run.
+    ok : ndarray (N,) bool
+        Whether the run reached t_out[-1] (False: too many steps, a step too small, the state not
+        finite).
+    U : ndarray (N, S)
+        Only with ``loop_input``.
+    """
+    params = list(params)
+    if not params:
+        raise ValueError("params: at least one run")
+    L = params[0].layout
+    if any(p.layout != L for p in params):
+        raise ValueError("params: every run needs the same state layout")
+    Y0 = np.ascontiguousarray(Y0, dtype=np.float64)
+    t_out = _vector(t_out)
+    N = len(params)
+    if Y0.shape != (N, L.size):
+        raise ValueError(f"Y0: expected shape ({N}, {L.size}), got {Y0.shape}")
+    cols = np.arange(L.size, dtype=np.int64) if signals is None else np.array(signals, dtype=np.int64).reshape(-1)
+    if cols.size == 0 or cols.min() < 0 or cols.max() >= L.size:
+        raise ValueError(f"signals: state indices in [0, {L.size}), got {signals!r}")
+    if int(every) == 0:
+        if noise is not None or quantization is not None:
+            raise ValueError("noise and quantization need every >= 1 (the sampled sensor)")
+        every, noise, q = 0, np.zeros((N, 0)), np.zeros(N)
+    else:
+        every, noise, q = _sensor_arguments(t_out.size, every, noise, quantization, runs=N)
+    stack = [np.ascontiguousarray(np.stack([getattr(p, a) for p in params]), dtype=np.float64) for a in _ARRAYS]
+    rotor = None if L.has_rotor_angle is False else np.array([p.rotor_dampers for p in params], dtype=np.int64)
+    F = np.array([[getattr(p, s) for s in _SCALARS] for p in params], dtype=np.float64)
+    Y, U, K, W, ipiv = _buffers(params[0], L.size, t_out.size, runs=N, columns=cols.size)
+    out = np.zeros((N, 3), dtype=np.int64)
+    _dop853_batch(Y0, t_out, *stack, rotor, F, L, float(rtol), float(atol), float(h0), int(max_steps), every, noise,
+                  q, cols, Y, U, K, W, ipiv, out)
+    for i in np.flatnonzero(out[:, 0] < t_out.size):
+        Y[i, out[i, 0]:] = np.nan
+        U[i, out[i, 0]:] = np.nan
+    res = Y, out[:, 1].copy(), out[:, 2] == OK
+    return res + (U,) if loop_input else res
 
 
 SEGMENT_SECONDS = 0.1      # wall time of one compiled segment: Ctrl-C is seen between segments
@@ -586,30 +1088,45 @@ def _columns(Y, i, n=None):
 
 def _momentum(Y, P):
     """:func:`momentum_body` of each row of Y (N x 3): per row the BLAS calls and the arithmetic of
-    the compiled right-hand side (np.matmul of stacks calls dgemv / ddot per row)."""
+    the compiled right-hand side (np.matmul of stacks calls dgemv / ddot per row), and the rotor
+    dampers' m r x v."""
     L = P.layout
     H = np.matmul(P.J, _columns(Y, L.omega, 3)[:, :, None])[:, :, 0]
-    H[:, 2] += P.Izz_rotor * _columns(Y, L.rotor_rate) + np.matmul(_columns(Y, L.qdot, L.n_modes)[:, None, :],
-                                                                     P.delta)[:, 0]
-    if L.has_damper:
-        dm, dn, dp = P.damper_mass, P.damper_axis, P.damper_position
-        u, ud = _columns(Y, L.damper_u), _columns(Y, L.damper_udot)
-        w0, w1, w2 = _columns(Y, L.omega), _columns(Y, L.omega + 1), _columns(Y, L.omega + 2)
-        n0, n1, n2 = dn
-        r0, r1, r2 = dp[0] + u * n0, dp[1] + u * n1, dp[2] + u * n2
-        a0, a1, a2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0        # w x r
-        H[:, 0] += dm * ((r1 * a2 - r2 * a1) + ud * (r1 * n2 - r2 * n1))          # m (r x (w x r) + u' r x n)
-        H[:, 1] += dm * ((r2 * a0 - r0 * a2) + ud * (r2 * n0 - r0 * n2))
-        H[:, 2] += dm * ((r0 * a1 - r1 * a0) + ud * (r0 * n1 - r1 * n0))
+    ws = _columns(Y, L.rotor_rate)
+    H[:, 2] += P.Izz_rotor * ws + np.matmul(_columns(Y, L.qdot, L.n_modes)[:, None, :], P.delta)[:, 0]
+    w0, w1, w2 = _columns(Y, L.omega), _columns(Y, L.omega + 1), _columns(Y, L.omega + 2)
+    for j, (body, dm, p0, p1, p2, n0, n1, n2, _, _) in enumerate(P.dampers):
+        iu, iud = L.damper(j)
+        u, ud = _columns(Y, iu), _columns(Y, iud)
+        if body == PAYLOAD:
+            r0, r1, r2 = p0 + u * n0, p1 + u * n1, p2 + u * n2
+            a0, a1, a2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0        # w x r
+            H[:, 0] += dm * ((r1 * a2 - r2 * a1) + ud * (r1 * n2 - r2 * n1))          # m (r x (w x r) + u' r x n)
+            H[:, 1] += dm * ((r2 * a0 - r0 * a2) + ud * (r2 * n0 - r0 * n2))
+            H[:, 2] += dm * ((r0 * a1 - r1 * a0) + ud * (r0 * n1 - r1 * n0))
+            continue
+        phi = _columns(Y, L.rotor_angle)
+        cp, sp = np.cos(phi), np.sin(phi)
+        e0, e1 = p0 + u * n0, p1 + u * n1
+        r0, r1, r2 = cp * e0 - sp * e1, sp * e0 + cp * e1, p2 + u * n2
+        m0, m1 = cp * n0 - sp * n1, sp * n0 + cp * n1
+        v0 = w1 * r2 - ws * r1 + ud * m0                                            # Omega x r + u' n_p
+        v1 = ws * r0 - w0 * r2 + ud * m1
+        v2 = w0 * r1 - w1 * r0 + ud * n2
+        H[:, 0] += dm * (r1 * v2 - r2 * v1)
+        H[:, 1] += dm * (r2 * v0 - r0 * v2)
+        H[:, 2] += dm * (r0 * v1 - r1 * v0)
     return H
 
 
-def series(Y, P):
-    """Per sample: inertial angular momentum (3), motor torque and sensed azimuth.
+def series(Y, P, loop_input=None):
+    """Per sample, the columns :data:`SERIES_COLUMNS`: inertial angular momentum (3), the torque
+    applied on the payload T_z, the sensed azimuth psi, the commanded torque T_c and the loop's
+    input psi_c (``loop_input``, the held measurement of :func:`integrate_sensed`; else psi + bias).
 
     numpy, not compiled: per sample the same BLAS calls and arithmetic as the compiled model, and
-    the C library's atan2 (as compiled code calls it; np.arctan2's vector loop differs in the last
-    bit), so the numbers are those of the compiled loop this replaces.
+    the C library's atan2 and tanh (as compiled code calls them; numpy's vector loops differ in the
+    last bit), so the numbers are those of the compiled right-hand side.
     """
     L = P.layout
     Y = np.asarray(Y, dtype=np.float64)
@@ -621,9 +1138,26 @@ def series(Y, P):
     R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)
     R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
     psi = np.frompyfunc(math.atan2, 2, 1)(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz)).astype(np.float64)
+    if loop_input is not None:
+        psi_c = np.asarray(loop_input, dtype=np.float64).reshape(-1)
+        if psi_c.size != Y.shape[0]:
+            raise ValueError(f"loop_input: one value per sample ({Y.shape[0]}), got {psi_c.size}")
+    else:
+        psi_c = psi + P.sensor_bias if P.sensor_bias != 0.0 else psi
     xc = _columns(Y, L.controller, L.n_controller)
-    out = np.empty((Y.shape[0], 5))
+    tc = -P.controller_on * (np.matmul(xc[:, None, :], P.Cc)[:, 0] + P.Dc * psi_c) + P.torque_held
+    if P.rate_gain != 0.0:
+        tc = tc - P.rate_gain * (_columns(Y, L.omega + 2) - P.rate_target)
+    lim = P.torque_limit
+    tm = _columns(Y, L.motor_torque) if L.has_motor_lag else np.where(tc > lim, lim, np.where(tc < -lim, -lim, tc))
+    if P.friction_viscous != 0.0 or P.friction_coulomb != 0.0:
+        wr = _columns(Y, L.rotor_rate) - _columns(Y, L.omega + 2)
+        tanh = np.frompyfunc(math.tanh, 1, 1)(wr / P.coulomb_rate).astype(np.float64)
+        tm = tm + (P.friction_viscous * wr + P.friction_coulomb * tanh)
+    out = np.empty((Y.shape[0], len(SERIES_COLUMNS)))
     out[:, :3] = np.matmul(R, H[:, :, None])[:, :, 0]
-    out[:, 3] = -P.controller_on * (np.matmul(xc[:, None, :], P.Cc)[:, 0] + P.Dc * psi) + P.torque_held
+    out[:, 3] = tm
     out[:, 4] = psi
+    out[:, 5] = tc
+    out[:, 6] = psi_c
     return out

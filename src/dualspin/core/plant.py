@@ -76,6 +76,24 @@ class PlantParams(NamedTuple):
     damper_axis: np.ndarray | None = None        # (d, 3, ...) unit vector, payload frame
     damper_stiffness: np.ndarray | None = None   # (d, ...) N/m
     damper_damping: np.ndarray | None = None     # (d, ...) N s/m
+    # rotor dampers (None: none), the same layout in the rotor frame (rest point in the plane z = 0,
+    # axis without a radial component); ``spin`` the rotor's relative rate Omega (rad/s) that makes
+    # their coefficients periodic (:func:`periodic_matrices`)
+    rotor_damper_mass: np.ndarray | None = None        # (d, ...) kg
+    rotor_damper_position: np.ndarray | None = None    # (d, 3, ...) m, rotor frame
+    rotor_damper_axis: np.ndarray | None = None        # (d, 3, ...) unit vector, rotor frame
+    rotor_damper_stiffness: np.ndarray | None = None   # (d, ...) N/m
+    rotor_damper_damping: np.ndarray | None = None     # (d, ...) N s/m
+    spin: np.ndarray | None = None                     # (...) rad/s, the rotor's rate relative to the payload
+
+    @property
+    def n_rotor_dampers(self) -> int:
+        """Number of rotor dampers (0 when ``rotor_damper_mass`` is None)."""
+        return 0 if self.rotor_damper_mass is None else int(np.shape(self.rotor_damper_mass)[0])
+
+    @property
+    def has_rotor_damper(self) -> bool:
+        return self.n_rotor_dampers > 0
 
     @property
     def n_dampers(self) -> int:
@@ -109,7 +127,16 @@ class PlantParams(NamedTuple):
         """The plant with the passive dissipation off: sigma = 0 and every damper locked at its rest
         point (u = 0; its mass stays in the inertias). The loop-only model of the results table."""
         return self._replace(sigma=np.zeros_like(self.sigma), damper_mass=None, damper_position=None,
-                             damper_axis=None, damper_stiffness=None, damper_damping=None)
+                             damper_axis=None, damper_stiffness=None, damper_damping=None,
+                             **self.ROTOR_NONE)
+
+    ROTOR_NONE = {"rotor_damper_mass": None, "rotor_damper_position": None, "rotor_damper_axis": None,
+                  "rotor_damper_stiffness": None, "rotor_damper_damping": None}
+
+    def without_rotor_dampers(self) -> "PlantParams":
+        """The plant with the rotor dampers taken out (their mass, averaged over a revolution, stays
+        in the inertias): the time-invariant model that every eigenvalue path of the core solves."""
+        return self._replace(**self.ROTOR_NONE)
 
     @property
     def omega_n(self):
@@ -365,3 +392,155 @@ def state_names(nutation: bool, n_modes: int, n_dampers: int = 0) -> list[str]:
     for j in range(n_dampers):
         names += [f"u{j}", f"u{j}_dot"]
     return names
+
+
+def rotor_state_names(n_rotor_dampers: int) -> list[str]:
+    """Names of the rotor dampers' states in :func:`periodic_matrices` (after :func:`state_names`'s):
+    ``ur{j}`` (m) and ``ur{j}_dot``."""
+    return [x for j in range(n_rotor_dampers) for x in (f"ur{j}", f"ur{j}_dot")]
+
+
+def _cross(a, b):
+    """a x b over the first axis (3, ...)."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def periodic_matrices(p: PlantParams, t, coupling=1.0) -> tuple[np.ndarray, np.ndarray, int]:
+    """(A(t), B(t)) of the plant linearised about the nominal motion with dampers on both bodies,
+    stacked (..., n, n) and (..., n) over the broadcast of ``t`` (s) with the batch, and the index
+    of theta_z. The states are those of :func:`state_matrices` followed by each rotor damper's
+    (u, u') (:func:`rotor_state_names`); without rotor dampers A and B are :func:`state_matrices`'s.
+
+    **Derivation** (independent of the compiled nonlinear model; the equations of motion are those
+    of :mod:`dualspin.core.nonlinear`). A point mass m of a rotor damper sits at
+    r = C (b + u n), C = R_z(phi) the rotor's relative rotation, phi' = w_s - w_z, and moves with
+    the rotor's angular velocity Omega_R = (w_x, w_y, w_s) (payload frame); its inertial acceleration
+    is a = Omega_R' x r + u'' n_p + Omega_R x ((Omega_R - w) x r) + w x (Omega_R x r) + 2 u' Omega_R x n_p,
+    n_p = C n. About the nominal motion (w = 0, w_s = Omega, phi = Omega t, u = 0) with
+    rho(t) = R_z(Omega t) b (in the plane z = 0), t_r = e_z x rho, n0 = R_z(Omega t) n (n . b = 0),
+    the terms in the relative angle phi cancel exactly (the rotor may turn a little further: still an
+    equilibrium), and so do w_z, w_s and phi' in the products, leaving (w_T = (w_x, w_y, 0))::
+
+        d(m r x a) = m [(|rho|^2 I - rho rho^T) (w_x', w_y', w_s') + (rho x n0) u''
+                        - 2 Omega t_r (rho . w_T) - Omega^2 n_z u t_r]        (into the momentum)
+        m u'' + c u' + (k - m Omega^2 |n_perp|^2) u + m (rho x n0) . (w_x', w_y', w_s')
+              + 2 m Omega w_T . (t_r x n0) = 0                                  (rotor damper, m n_p . a)
+        Izz^R w_s' + sum m (rho x n0)_z u'' = -T_z                             (rotor axis, Eq. 4)
+
+    with n_perp = (n_x, n_y). The vehicle inertias include the rotor mass averaged over a
+    revolution, diag(m |b|^2/2, m |b|^2/2) transverse and m |b|^2 in Izz^R; what is left is the
+    periodic part m (|b|^2 I/2 - rho rho^T) of the transverse inertia and the periodic part of
+    -2 m Omega t_r rho^T, whose average m |b|^2 Omega (w x e_z) is the masses' share of the rotor
+    momentum h = Izz^R Omega. So, with the rows of :func:`state_matrices` (payload dampers included)::
+
+        [J_T + sum m (|b|^2 I/2 - rho rho^T)_T] w_T' - Ixz e_x w_z' + sum g_T u_p'' + sum m (rho x n0)_T u_r''
+            = -h (w x e_z)_T - sigma J_T w_T + sum m [2 Omega t_r rho^T + Omega |b|^2 [e_z x]^T]_T w_T
+              + sum m Omega^2 n_z t_r u_r                                          (transverse)
+        -Ixz w_x' + Izz w_z' + sum d_i q_i'' + sum g_z u_p'' = T_z                  (Eq. 3: no rotor damper)
+
+    The rotor dampers do not enter the payload's spin-axis equation: with the loop they couple only
+    through the motor torque's acceleration of the rotor (w_s'), and w_s itself feeds back nowhere,
+    so it is eliminated (its row of the mass matrix is kept, its state dropped). The coefficients are
+    periodic with period 2 pi / Omega (one relative revolution), at Omega and 2 Omega.
+
+    ``coupling`` (>= 0, scalar or per point) scales everything the rotor dampers add beyond the
+    averaged inertia: their periodic inertia and gyroscopic parts by ``coupling`` and their coupling
+    vectors (rho x n0, Omega^2 n_z t_r, 2 Omega t_r x n0) by sqrt(coupling), so that at 0 the plant is
+    the time-invariant :func:`state_matrices` plus decoupled rotor dampers (their own roots), the
+    start of the Floquet continuation of :mod:`dualspin.core.floquet`.
+    """
+    nm, nd, nr = len(p.delta2), p.n_dampers, p.n_rotor_dampers
+    if nr and not p.nutation:
+        raise ValueError("rotor dampers need a dual-spin vehicle")
+    t = np.asarray(t, float)
+    cp = np.asarray(coupling, float)
+    rc = np.sqrt(cp)
+    arrays = [t, cp, p.Izz, p.Ixx, p.Ixz, p.h, p.sigma]
+    if nd:
+        g = p.damper_coupling * np.sqrt(np.asarray(p.damper_mass, float))[:, None]     # m (b x n)
+        arrays += [x[k] for k in range(nd) for x in (g[:, 0], p.damper_mass, p.damper_stiffness, p.damper_damping)]
+    if nr:
+        arrays += [p.spin] + [np.asarray(x)[k] for k in range(nr) for x in (
+            p.rotor_damper_mass, np.asarray(p.rotor_damper_position)[:, 0], np.asarray(p.rotor_damper_axis)[:, 0],
+            p.rotor_damper_stiffness, p.rotor_damper_damping)]
+    shape = np.broadcast_shapes(*(np.shape(x) for x in arrays), np.shape(p.delta2)[1:], np.shape(p.omega_f)[1:])
+    iz = 2 if p.nutation else 0
+    # velocities: [wx, wy]?, wz, eta_i, u_p', u_r', w_s (the last only with rotor dampers)
+    ur0 = iz + 1 + nm + nd
+    nv = ur0 + nr + (1 if nr else 0)
+    iws = nv - 1
+    npos = 1 + nm + nd + nr
+    M = np.zeros(shape + (nv, nv))
+    Fv = np.zeros(shape + (nv, nv))
+    Fp = np.zeros(shape + (nv, npos))
+    Bv = np.zeros(shape + (nv,))
+    if p.nutation:
+        M[..., 0, 0], M[..., 1, 1] = p.Ixx, p.Iyy
+        M[..., 0, iz] = M[..., iz, 0] = -p.Ixz
+        Fv[..., 0, 1], Fv[..., 1, 0] = -p.h, p.h
+        Fv[..., 0, 0], Fv[..., 1, 1] = -p.Ixx * p.sigma, -p.Iyy * p.sigma
+    M[..., iz, iz] = p.Izz
+    Bv[..., iz] = 1.0
+    for i in range(nm):
+        j = iz + 1 + i
+        M[..., iz, j] = M[..., j, iz] = np.sqrt(p.delta2[i])
+        M[..., j, j] = 1.0
+        Fv[..., j, j] = -2 * p.zeta[i] * p.omega_f[i]
+        Fp[..., j, 1 + i] = -p.omega_f[i] ** 2
+    for k in range(nd):
+        j = iz + 1 + nm + k
+        if p.nutation:
+            M[..., 0, j] = M[..., j, 0] = g[k, 0]
+            M[..., 1, j] = M[..., j, 1] = g[k, 1]
+        M[..., iz, j] = M[..., j, iz] = g[k, 2]
+        M[..., j, j] = p.damper_mass[k]
+        Fv[..., j, j] = -np.asarray(p.damper_damping[k], float)
+        Fp[..., j, 1 + nm + k] = -np.asarray(p.damper_stiffness[k], float)
+    if nr:
+        W = np.asarray(p.spin, float)
+        Izr = np.asarray(p.h, float) / W
+        M[..., iws, iws] = Izr
+        Bv[..., iws] = -1.0
+        c, s = np.cos(W * t), np.sin(W * t)
+        for k in range(nr):
+            m = np.asarray(p.rotor_damper_mass[k], float)
+            b = np.asarray(p.rotor_damper_position[k], float)
+            n = np.asarray(p.rotor_damper_axis[k], float)
+            rho = np.stack(np.broadcast_arrays(c * b[0] - s * b[1], s * b[0] + c * b[1], 0.0 * c * b[2]))
+            n0 = np.stack(np.broadcast_arrays(c * n[0] - s * n[1], s * n[0] + c * n[1], n[2] + 0.0 * c))
+            tr = np.stack([-rho[1], rho[0], np.zeros_like(rho[0])])        # e_z x rho
+            rxn = _cross(rho, n0)                                         # rho x n0
+            txn = _cross(tr, n0)                                          # t_r x n0
+            b2 = b[0] ** 2 + b[1] ** 2 + b[2] ** 2
+            j = ur0 + k
+            # periodic transverse inertia and gyroscopic terms beyond the averaged ones
+            for a_ in (0, 1):
+                for b_ in (0, 1):
+                    dI = (0.5 * b2 if a_ == b_ else 0.0) - rho[a_] * rho[b_]
+                    M[..., a_, b_] += cp * m * dI
+                    Fv[..., a_, b_] += cp * m * W * 2 * tr[a_] * rho[b_]
+            Fv[..., 0, 1] += cp * m * W * b2        # + m |b|^2 Omega (w x e_z) -> removes the average
+            Fv[..., 1, 0] -= cp * m * W * b2
+            for a_ in (0, 1):
+                M[..., a_, j] = M[..., j, a_] = rc * m * rxn[a_]
+                Fp[..., a_, 1 + nm + nd + k] = rc * m * W ** 2 * n[2] * tr[a_]
+                Fv[..., j, a_] = -rc * 2 * m * W * txn[a_]
+            M[..., iws, j] = M[..., j, iws] = rc * m * rxn[2]
+            M[..., j, j] = m
+            Fv[..., j, j] = -np.asarray(p.rotor_damper_damping[k], float)
+            Fp[..., j, 1 + nm + nd + k] = -(np.asarray(p.rotor_damper_stiffness[k], float)
+                                            - m * W ** 2 * (n[0] ** 2 + n[1] ** 2))
+    Minv = np.linalg.inv(M)
+    nvs = nv - (1 if nr else 0)                    # the velocities kept as states (w_s dropped)
+    pos = [iz] + [iz + 2 + 2 * i for i in range(nm + nd + nr)]
+    vel = ([0, 1] if p.nutation else []) + [iz + 1] + [iz + 3 + 2 * i for i in range(nm + nd + nr)]
+    n_ = iz + 2 + 2 * (nm + nd + nr)
+    A = np.zeros(shape + (n_, n_))
+    B = np.zeros(shape + (n_,))
+    MF = (Minv @ Fv)[..., :nvs, :nvs]
+    MP = (Minv @ Fp)[..., :nvs, :]
+    A[..., np.ix_(vel, vel)[0], np.ix_(vel, vel)[1]] = MF
+    A[..., np.ix_(vel, pos)[0], np.ix_(vel, pos)[1]] = MP
+    B[..., vel] = (Minv @ Bv[..., None])[..., :nvs, 0]
+    A[..., pos, vel[iz:]] = 1.0
+    return A, B, iz

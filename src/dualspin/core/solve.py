@@ -73,8 +73,10 @@ class ModeArrays:
     zeta: np.ndarray             # structural damping ratio (0 for nutation)
     uncoupled_net: np.ndarray | None = None   # root at zero coupling with the passive dissipation
                                               # (sigma and dampers) of the coupled model
-    tau_sink: np.ndarray | None = None        # energy-sink estimate of the dampers (inf: none)
+    tau_sink: np.ndarray | None = None        # energy-sink estimate of the dampers, both bodies (inf: none)
     sink_coupling: np.ndarray | None = None   # its validity parameter q (nan: no damper)
+    sink_payload_rate: np.ndarray | None = None   # the payload dampers' share of 1/tau_sink (1/s)
+    sink_rotor_rate: np.ndarray | None = None     # the rotor dampers' share (signed; 1/s)
 
     @property
     def is_nutation(self) -> bool:
@@ -103,15 +105,14 @@ def closed_forms(b: Batch, kernel: bool | None = None) -> list[ModeArrays]:
         zeta = np.zeros(b.n) if name == "nutation" else np.broadcast_to(p.zeta[k - p.nutation], (b.n,))
         # no damper: tau_sink inf (only ever read through arithmetic: a read-only view), q nan (a column)
         unc_net, tau_sink, q = o["uncoupled_net"], np.broadcast_to(np.inf, (b.n,)), np.full(b.n, np.nan)
-        if name == "nutation" and p.has_damper:
-            unc_net = uncoupled_nutation(b)
-            rate, q = ix.energy_sink(p.Ixx, p.Iyy, p.Izz, p.Ixz, p.h, p.damper_coupling, p.damper_omega2,
-                                     p.damper_rate, o["H"])
-            tau_sink = np.broadcast_to(ix.energy_sink_tau(rate), (b.n,))
-            q = np.broadcast_to(q, (b.n,))
+        sink = (tau_sink, q, None, None)
+        if name == "nutation" and (p.has_damper or p.has_rotor_damper):
+            if p.has_damper:
+                unc_net = uncoupled_nutation(b)
+            sink = nutation_energy_sink(p, o["H"], b.n)
         modes.append(ModeArrays(name, o["coupling"], o["omega"], o["H"], o["s_o"], o["uncoupled"], o["seed"],
                                 o["M"], o["tau_published"], o["tau_corrected"], o["tau_extra"], zeta, unc_net,
-                                tau_sink, q))
+                                *sink))
     return modes
 
 
@@ -140,19 +141,35 @@ def _closed_forms_numpy(b: Batch) -> list[ModeArrays]:
         seed = so + np.nan_to_num(ds)
         if name != "nutation":  # structural damping shifts the open-loop root by -zeta w/(1 - rho)
             seed = seed - zeta * w / (1 - cpl)
-        unc_net, tau_sink, q = unc, np.full(b.n, np.inf), np.full(b.n, np.nan)
+        unc_net, sink = unc, (np.full(b.n, np.inf), np.full(b.n, np.nan), None, None)
         if name == "nutation":
             unc_net = unc - np.broadcast_to(p.sigma, (b.n,))
             if p.has_damper:
                 unc_net = uncoupled_nutation(b)
-                rate, q = ix.energy_sink(p.Ixx, p.Iyy, p.Izz, p.Ixz, p.h, p.damper_coupling, p.damper_omega2,
-                                         p.damper_rate, H)
-                tau_sink = np.broadcast_to(ix.energy_sink_tau(rate), (b.n,))
-                q = np.broadcast_to(q, (b.n,))
+            if p.has_damper or p.has_rotor_damper:
+                sink = nutation_energy_sink(p, H, b.n)
         modes.append(ModeArrays(name, cpl, w, H, so, unc, seed, M, ix.tau_published_from_m(cpl, w, M),
                                 ix.tau_corrected_from_m(cpl, w, M), np.broadcast_to(extra, (b.n,)), zeta,
-                                unc_net, tau_sink, q))
+                                unc_net, *sink))
     return modes
+
+
+def nutation_energy_sink(p, H, n: int):
+    """The energy-sink estimate of the dampers on both bodies for the plant ``p`` at the composite
+    loop ``H`` = H(s_o) (:func:`dualspin.core.closedform.energy_sink_terms`): ``(tau_sink, q,
+    payload_rate, rotor_rate)`` over the ``n`` points; the one place it is computed (the results
+    table reads it from the nutation's :class:`ModeArrays`)."""
+    rotor = {}
+    if p.has_rotor_damper:
+        rotor = dict(spin=p.spin, rotor_mass=p.rotor_damper_mass, rotor_position=p.rotor_damper_position,
+                     rotor_axis=p.rotor_damper_axis, rotor_stiffness=p.rotor_damper_stiffness,
+                     rotor_damping=p.rotor_damper_damping)
+    d = (p.damper_coupling, p.damper_omega2, p.damper_rate) if p.has_damper else (None, None, None)
+    pr, pq, rr, rq = ix.energy_sink_terms(p.Ixx, p.Iyy, p.Izz, p.Ixz, p.h, *d, H, **rotor)
+    q = np.concatenate([np.broadcast_to(pq, pq.shape[:1] + (n,)), np.broadcast_to(rq, rq.shape[:1] + (n,))])
+    payload, rotor_rate = np.broadcast_to(np.sum(pr, axis=0), (n,)), np.broadcast_to(np.sum(rr, axis=0), (n,))
+    return (np.broadcast_to(ix.energy_sink_tau(payload + rotor_rate), (n,)), np.broadcast_to(np.max(q, axis=0), (n,)),
+            payload, rotor_rate)
 
 
 def uncoupled_nutation(b: Batch) -> np.ndarray:
