@@ -517,3 +517,22 @@ def test_json_and_configuration_validate_against_their_schemas():
     bad = copy.deepcopy(cfg)
     bad["dampers"][0]["body"] = "stator"
     assert list(jsonschema.Draft202012Validator(_schema("config")).iter_errors(bad))
+
+
+@pytest.mark.parametrize("delay", [0.01, 0.1])
+def test_floquet_with_a_delay_moves_the_root_as_the_eigenvalue_does(delay):
+    """A transport delay (its Pade companion form, coefficients up to delay^-8) in the Floquet model:
+    the realisation is balanced, so the monodromy stays finite, and the delay moves the nutation
+    exponent as it moves the time-invariant eigenvalue of the same vehicle without its rotor damper
+    (whose own share, with or without the delay, is the same to first order in the coupling)."""
+    def net(dampers, dl):
+        r = raw(dampers)
+        r["controller"]["stages"] = r["controller"]["stages"] + ([{"type": "delay", "time": dl}] if dl else [])
+        d = design_from_dict(r)
+        return complex(analyze(d.vehicle, d.controller).modes[0].net.root)
+
+    light = ROTOR | {"mass": 0.01, "stiffness": ROTOR["stiffness"] / 300, "damping": ROTOR["damping"] / 300}
+    shift_floquet = net((light, PAYLOAD), delay) - net((light, PAYLOAD), 0.0)
+    shift_eig = net((PAYLOAD,), delay) - net((PAYLOAD,), 0.0)
+    assert np.isfinite(shift_floquet) and abs(shift_floquet.real) > 0
+    assert shift_floquet == pytest.approx(shift_eig, rel=1e-3)

@@ -369,3 +369,19 @@ def test_the_schemas_name_the_tables_and_the_new_keys(capsys):
     props = schema("simulate")["properties"]
     for key in ("peak_cone_angle_deg", "peak_motor_torque_n_m", "rms_motor_torque_n_m", "saturation_time_s", "motor"):
         assert key in props
+
+
+@pytest.mark.parametrize("tables", [{"motor": {"time_constant": "0.15 s"}},
+                                    {"sensor": {"sample_time": "0.1 s"}}])
+def test_the_reference_is_the_loop_the_run_flies(tables, ideal):
+    """A motor lag or a sampled sensor changes the loop's phase at the nutation frequency: the
+    simulation's reference adds them (hardware.linear_equivalent) and the fitted tau agrees with it
+    to 1 %, while the ideal loop's root is off by more than that (so the check could fail)."""
+    d = _design(**tables)
+    r = _nl(d)
+    ref = r.reference
+    assert ("motor lag" in ref.model) == ("motor" in tables) and ("hold" in ref.model) == ("sensor" in tables)
+    tau_ref = -1.0 / ref.roots["nutation"].real
+    assert r.tau_fit == pytest.approx(tau_ref, rel=0.01)
+    tau_ideal = -1.0 / ideal.reference.roots["nutation"].real
+    assert abs(r.tau_fit / tau_ideal - 1.0) > 0.03

@@ -375,6 +375,7 @@ def _print_td_montecarlo(args, d, disps, out) -> int:
     print(f"  median fitted tau {D.text('tau_fit_s', out['median_tau_fit_s'], '{:.6g}')} against the median exact "
           f"net root's {D.text('nutation.tau_net_exact_s', out['median_tau_net_exact_s'], '{:.6g}')}"
           + (f" (relative difference {med:+.2e})" if med is not None else ""))
+    print(f"  linear prediction: {out['reference']}")
     from .tdmc import METRICS, PREDICTION
     pct = out["percentiles"]
     # the net root is the loop-only one without passive damping or dampers: print it once

@@ -301,3 +301,49 @@ class Acquisition:
         if self.rate_gain is not None:
             return float(self.rate_gain)
         return float(Izz_payload) * RATE_BANDWIDTH_FRACTION * float(nutation_frequency)
+
+
+def linear_equivalent(controller, motor: "Motor | None", sensor: "Sensor | None"):
+    """The continuous loop the linear analysis sees for a real motor and sensor: the controller
+    followed by the motor lag 1/(1 + tau_m s) (exact: the lag is linear) and, for a sampled sensor
+    ahead of a continuous controller, the zero-order hold's equivalent delay T/2 (its first-order
+    phase, -w T/2; good while w T << 1). Saturation, slew limit, Coulomb friction, noise and
+    quantisation are not linear and stay out; the bias and the viscous friction's steady torque only
+    offset the azimuth. The reference of a simulation (:func:`dualspin.simulate.exact_reference`)
+    uses it, so that a run with these parts is measured against the root of the loop it flies.
+
+    Parameters
+    ----------
+    controller : dualspin.compensators.Controller
+        The despin controller G(s).
+    motor, sensor : Motor or Sensor, optional
+        The parts (None: ideal).
+
+    Returns
+    -------
+    (Controller, list of str)
+        G(s) with the lag and delay (``controller`` itself when neither applies) and the names of
+        what was added, for the reference's description.
+
+    Examples
+    --------
+    >>> from dualspin import Controller
+    >>> c = Controller.from_stages(2.0, [{"type": "lead", "tau": 3.0}, {"type": "lowpass1", "omega": 5.0}])
+    >>> g, added = linear_equivalent(c, Motor(time_constant=0.02), Sensor(sample_time=0.05))
+    >>> added, round(g.delay, 6)
+    (['the motor lag (0.02 s)', "the sensor's hold as a 0.025 s delay"], 0.025)
+    """
+    import numpy as np
+
+    added = []
+    num, den, delay = controller.num, controller.den, controller.delay
+    if motor is not None and motor.time_constant > 0:
+        den = np.polymul(den, [motor.time_constant, 1.0])
+        added.append(f"the motor lag ({motor.time_constant:g} s)")
+    if sensor is not None and sensor.sample_time > 0 and controller.sampling is None:
+        delay = delay + 0.5 * sensor.sample_time
+        added.append(f"the sensor's hold as a {0.5 * sensor.sample_time:g} s delay")
+    if not added:
+        return controller, added
+    from dataclasses import replace
+    return replace(controller, num=num, den=den, delay=delay, gain=None, stages=()), added

@@ -432,8 +432,11 @@ def exact_reference(design: Design, opt: SimOptions = SimOptions(), analysis=Non
     from .core.plant import state_matrices
     from .plant import plant_params
 
-    v, c = design.vehicle, design.controller
-    a = analysis if analysis is not None else analyze(v, c)
+    from .hardware import linear_equivalent
+
+    v = design.vehicle
+    c, added = linear_equivalent(design.controller, getattr(design, "motor", None), getattr(design, "sensor", None))
+    a = analysis if (analysis is not None and not added) else analyze(v, c)
     names = [m.name for m in a.modes]
     lin = "" if opt.model == "linear" or not v.has_nutation else " (the small-amplitude limit of the nonlinear model)"
     if not opt.controller:
@@ -455,8 +458,9 @@ def exact_reference(design: Design, opt: SimOptions = SimOptions(), analysis=Non
         return Reference("exact z-domain root of the sampled loop, net (s = ln z / T)" + lin, roots,
                          np.log(lam) / smp.sample_time)
     roots = {m.name: complex(m.net.root) for m in a.modes}
+    hw = f"; with {' and '.join(added)}" if added else ""
     return Reference("exact closed-loop root, net (loop, passive and structural damping"
-                     + (", damper" if v.damper is not None else "") + ")" + lin, roots,
+                     + (", damper" if v.dampers else "") + hw + ")" + lin, roots,
                      solve.closed_loop_eigenvalues(one_point(v, c), passive=True)[0])
 
 

@@ -701,8 +701,10 @@ def _td_chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n:
     keys = design_keys(design)
     analysis = {k: v for k, v in values.items() if k in keys}
     b = make_batch(design, analysis, n=n)
-    cols, _ = evaluate_batch(b, True)       # the linear prediction: the results table (sweep.evaluate's)
-    eig = closed_loop_eigenvalues(b, passive=True)
+    pred = prediction_design(design, values)
+    bp = b if pred is design else make_batch(pred, analysis, n=n)
+    cols, _ = evaluate_batch(bp, True)      # the linear prediction: the results table (sweep.evaluate's)
+    eig = closed_loop_eigenvalues(bp, passive=True)
     g = _si(design, values, n)
     wx0 = g("initial.nutation_rate", DEFAULT_NUTATION_RATE)
     q0 = g("initial.mode_amplitude", DEFAULT_MODE_AMPLITUDE) if design.vehicle.flex_modes else np.zeros(n)
@@ -761,6 +763,7 @@ class TDResult:
     median_tau_exact_s: float | None = None
     wall_time_s: float | None = None
     extra: dict = field(default_factory=dict)
+    hardware_note: str = ""          # what of the motor and sensor the linear prediction includes
 
     def to_dict(self) -> dict:
         out = self.base.to_dict()
@@ -780,9 +783,25 @@ class TDResult:
             "median_tau_net_exact_s": self.median_tau_exact_s,
             "median_tau_relative_difference": rel,
             "reference": "nutation.tau_net_exact_s: the exact net root of the linear model (loop, passive, "
-                         "structural and damper damping) of the same sample",
+                         "structural and damper damping" + self.hardware_note + ") of the same sample",
         })
         return out
+
+
+def prediction_design(design: Design, values: dict | None = None) -> Design:
+    """The design whose linear analysis predicts each run: the loop with the motor lag and the
+    sensor's hold (:func:`dualspin.hardware.linear_equivalent`, as simulate's reference), unless a
+    controller, ``motor.time_constant`` or ``sensor.sample_time`` key is dispersed (``values``):
+    then the ideal loop's (``reference`` of the JSON says which)."""
+    from dataclasses import replace
+
+    from .hardware import linear_equivalent
+
+    keys = values or {}
+    if any(k.startswith("controller.") or k in ("motor.time_constant", "sensor.sample_time") for k in keys):
+        return design
+    c, added = linear_equivalent(design.controller, design.motor, design.sensor)
+    return replace(design, controller=c) if added else design
 
 
 def run(design: Design, disps: list[Dispersion], samples: int, seed: int, opt: TDOptions,
@@ -858,8 +877,15 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, opt: T
     n = base.samples
     p_fail = {k: c / n for k, c in failed.items()}
     worst_out = {k: [{"index": i, **r} for _, i, r in w.rows] for k, w in worst.items()}
+    from .hardware import linear_equivalent
+
+    added = linear_equivalent(design.controller, design.motor, design.sensor)[1]
+    pred = prediction_design(design, {d.key: None for d in disps})
+    note = ("" if not added else f"; with {' and '.join(added)}" if pred is not design else
+            "; the ideal loop: a dispersed controller, motor lag or sensor sample time leaves the motor lag and "
+            "the sensor's hold out")
     return TDResult(base, opt, list(requirements), p_fail, failed, worst_out, fit_failures, not_settled,
-                    incomplete, steps, med_fit.get(50), med_exact.get(50))
+                    incomplete, steps, med_fit.get(50), med_exact.get(50), hardware_note=note)
 
 
 def _compile_once(design: Design) -> None:

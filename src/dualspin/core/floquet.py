@@ -56,9 +56,11 @@ def period(p) -> np.ndarray:
     return 2.0 * np.pi / np.asarray(p.spin, float)
 
 
-def closed_loop_periodic(b, t, coupling=1.0, loop: bool = True, pade_order: int = PADE_ORDER) -> np.ndarray:
+def closed_loop_periodic(b, t, coupling=1.0, loop: bool = True, pade_order: int = PADE_ORDER,
+                         balance: bool = True) -> np.ndarray:
     """Stacked closed-loop A(t) of the batch ``b`` (plant with every damper and passive damping),
-    shape broadcast(t, (N,)) + (n, n); ``loop`` False: the plant alone (loop open)."""
+    shape broadcast(t, (N,)) + (n, n); ``loop`` False: the plant alone (loop open). With a delay
+    (``balance``) in the realisation D^-1 A(t) D balanced at t = 0 (:func:`_balancing`)."""
     Ap, Bp, iz = periodic_matrices(b.plant, t, coupling)
     shape = Ap.shape[:-2]
     if not loop:
@@ -73,7 +75,21 @@ def closed_loop_periodic(b, t, coupling=1.0, loop: bool = True, pade_order: int 
     if k:
         A[..., n, :n] = row
         A[..., n:, n:] = np.broadcast_to(Ac, shape + (k, k))
+        if balance and np.any(np.asarray(b.delay) > 0):
+            A0 = closed_loop_periodic(b, np.zeros(1), coupling, loop, pade_order, balance=False)
+            d = _balancing(A0.reshape((-1,) + A0.shape[-2:]))           # (N, n + k), at t = 0
+            A = A * d[:, None, :] / d[:, :, None]
     return A
+
+
+def _balancing(A0: np.ndarray) -> np.ndarray:
+    """Diagonal similarity scales d (N, n) that balance each closed-loop matrix (LAPACK's gebal via
+    scipy.linalg.matrix_balance, on the matrix at t = 0): D^-1 A(t) D with D =
+    diag(d), the same for every t, has the same Floquet multipliers, but a delay's Pade companion
+    form (coefficients up to delay^-8) no longer overflows the matrix exponential's squarings."""
+    from scipy.linalg import matrix_balance
+
+    return np.stack([matrix_balance(a, permute=False, separate=True)[1][0] for a in np.asarray(A0, float)])
 
 
 def _product(E: np.ndarray) -> np.ndarray:
