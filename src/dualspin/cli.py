@@ -236,6 +236,14 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _print_dispersions(D, dispersions) -> None:
+    """One line per dispersed key, its numbers in the key's display unit (``D``)."""
+    for disp in dispersions:
+        key = disp["key"]
+        print("  " + ", ".join(f"{k} {D.text(key, v, '{:.6g}')}" if isinstance(v, float) else f"{v}"
+                               for k, v in disp.items()))
+
+
 def cmd_montecarlo(args) -> int:
     from .output import CsvSink, abort_all, commit_all, dumps
     from . import montecarlo as mc
@@ -307,10 +315,7 @@ def cmd_montecarlo(args) -> int:
     print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, "
           f"{'exact roots' if out['exact'] else 'closed form'}")
     D = _display(args, d, disps)
-    for disp in out["dispersions"]:
-        key = disp["key"]
-        print("  " + ", ".join(f"{k} {D.text(key, v, '{:.6g}')}" if isinstance(v, float) else f"{v}"
-                               for k, v in disp.items()))
+    _print_dispersions(D, out["dispersions"])
     for k, p in out["p_unstable"].items():
         print(f"  P(unstable) {k}: {p:.4%}")
     for k, q in out["percentiles"].items():
@@ -365,10 +370,7 @@ def _print_td_montecarlo(args, d, disps, out) -> int:
     how = (f"rtol {sim['rtol']:g}, " if sim["model"] == "nonlinear" else "exact matrix exponential, ")
     print(f"{d.name}: {out['samples']} samples, seed {out['seed']}, {sim['model']} simulation of "
           f"{sim['duration_s']:g} s each ({how}{sim['samples_per_period']} samples per period)")
-    for disp in out["dispersions"]:
-        key = disp["key"]
-        print("  " + ", ".join(f"{k} {D.text(key, v, '{:.6g}')}" if isinstance(v, float) else f"{v}"
-                               for k, v in disp.items()))
+    _print_dispersions(D, out["dispersions"])
     for k, p in out["p_unstable"].items():
         print(f"  P(unstable) {k} (linear analysis): {p:.4%}")
     med = out["median_tau_relative_difference"]
@@ -408,11 +410,30 @@ def _print_td_montecarlo(args, d, disps, out) -> int:
     return 0
 
 
+def _write_run(args, r, figure) -> None:
+    """A simulation's ``--csv`` (its columns) and ``--plot`` (``figure(plots)``), committed together or
+    not at all."""
+    from .output import CsvSink, abort_all, commit_all
+
+    sink, part = None, None
+    try:
+        if args.csv:
+            sink = CsvSink(args.csv)
+            sink.write({}, r.columns())
+        if args.plot:
+            from . import plots
+            part = plots.save(figure(plots), args.plot, commit=False, option="--plot")
+        commit_all([sink, part])
+    except BaseException:
+        abort_all([sink, part])
+        raise
+
+
 def cmd_simulate(args) -> int:
     import time
     import warnings
 
-    from .output import CsvSink, abort_all, commit_all, dumps
+    from .output import dumps
     from .analysis import analyze
     from .config import load
     from .simulate import SimOptions, simulate
@@ -450,19 +471,8 @@ def cmd_simulate(args) -> int:
     wall = time.perf_counter() - t0
     for w in r.warnings:
         print(f"dualspin: warning: {w}", file=sys.stderr)
-    sink, part = None, None
-    try:   # the CSV and the plot commit together or not at all
-        if args.csv:
-            sink = CsvSink(args.csv)
-            sink.write({}, r.columns())
-        if args.plot:
-            from . import plots
-            part = plots.save(plots.transient_figure(r, title=d.name, vehicle=d.vehicle, display=_display(args, d)),
-                              args.plot, commit=False, option="--plot")
-        commit_all([sink, part])
-    except BaseException:
-        abort_all([sink, part])
-        raise
+    _write_run(args, r, lambda plots: plots.transient_figure(r, title=d.name, vehicle=d.vehicle,
+                                                            display=_display(args, d)))
     out = r.to_dict()
     out["wall_time_s"] = wall
     if a.motor is not None:
@@ -522,7 +532,7 @@ def _simulate_acquisition(args, d, opt) -> int:
     import time
     import warnings
 
-    from .output import CsvSink, abort_all, commit_all, dumps
+    from .output import dumps
     from .scenario import acquire
 
     t0 = time.perf_counter()
@@ -532,18 +542,7 @@ def _simulate_acquisition(args, d, opt) -> int:
     wall = time.perf_counter() - t0
     for w in r.warnings:
         print(f"dualspin: warning: {w}", file=sys.stderr)
-    sink, part = None, None
-    try:   # the CSV and the plot commit together or not at all
-        if args.csv:
-            sink = CsvSink(args.csv)
-            sink.write({}, r.columns())
-        if args.plot:
-            from . import plots
-            part = plots.save(plots.acquisition_figure(r, title=d.name), args.plot, commit=False, option="--plot")
-        commit_all([sink, part])
-    except BaseException:
-        abort_all([sink, part])
-        raise
+    _write_run(args, r, lambda plots: plots.acquisition_figure(r, title=d.name))
     out = r.to_dict()
     out["wall_time_s"] = wall
     if args.json:

@@ -69,12 +69,19 @@ class SimOptions:
             raise ConfigError(f"duration {self.duration:g} s is absurd (limit 1e6 s)", "--duration")
         if not math.isfinite(self.nutation_rate):
             raise ConfigError("must be finite", "--nutation-rate")
-        if not (1e-14 <= self.rtol <= 1e-2):
-            raise ConfigError(f"rtol = {self.rtol:g} is outside [1e-14, 1e-2]", "--rtol")
-        if not (0 < self.atol <= 1e-2):
-            raise ConfigError(f"atol = {self.atol:g} is outside (0, 1e-2]", "--atol")
-        if not (4 <= self.samples_per_period <= 10000):
-            raise ConfigError("samples per period must be in [4, 10000]", "--samples-per-period")
+        check_integrator(self.rtol, self.atol, self.samples_per_period)
+
+
+def check_integrator(rtol: float, atol: float, samples_per_period: int) -> None:
+    """The nonlinear integrator's tolerances and the output grid's density, shared by ``simulate``
+    and the time-domain Monte Carlo: ConfigError naming ``--rtol``, ``--atol`` or
+    ``--samples-per-period``."""
+    if not (1e-14 <= rtol <= 1e-2):
+        raise ConfigError(f"rtol = {rtol:g} is outside [1e-14, 1e-2]", "--rtol")
+    if not (0 < atol <= 1e-2):
+        raise ConfigError(f"atol = {atol:g} is outside (0, 1e-2]", "--atol")
+    if not (4 <= samples_per_period <= 10000):
+        raise ConfigError("samples per period must be in [4, 10000]", "--samples-per-period")
 
 
 @dataclass

@@ -114,12 +114,8 @@ class TDOptions:
             raise ConfigError(f"must be one of {', '.join(MODELS)}, got {self.model!r}", "--simulate")
         if not (self.duration > 0 and math.isfinite(self.duration) and self.duration <= 1e6):
             raise ConfigError(f"duration must be positive and at most 1e6 s, got {self.duration!r} s", "--duration")
-        if not (1e-14 <= self.rtol <= 1e-2):
-            raise ConfigError(f"rtol = {self.rtol:g} is outside [1e-14, 1e-2]", "--rtol")
-        if not (0 < self.atol <= 1e-2):
-            raise ConfigError(f"atol = {self.atol:g} is outside (0, 1e-2]", "--atol")
-        if not (4 <= self.samples_per_period <= 10000):
-            raise ConfigError("samples per period must be in [4, 10000]", "--samples-per-period")
+        from .simulate import check_integrator
+        check_integrator(self.rtol, self.atol, self.samples_per_period)
         if self.settle_cone_deg is not None and not (self.settle_cone_deg > 0 and math.isfinite(self.settle_cone_deg)):
             raise ConfigError(f"must be a positive angle in degrees, got {self.settle_cone_deg!r}", "--settle-cone")
 
