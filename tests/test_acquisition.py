@@ -144,3 +144,34 @@ def test_a_single_axis_body_has_no_acquisition(capsys):
 
         d = load_example("paper_pointing")
         acquire(design_from_dict(dict(d.raw, motor={"torque_limit": 1.0})))
+
+
+def test_a_motor_too_weak_to_hold_the_payload_says_pointing_was_lost():
+    """A prolate SI vehicle with dampers on both bodies, passive damping and a 2 N m motor: after the
+    hand-over the saturated loop cannot hold the payload through the nutation left by the despin;
+    the result says when pointing was lost (the error passed 162 deg) instead of quoting a final
+    pointing error as if it held, and says why the momentum drifts ([passive] is an external torque)."""
+    raw = {"vehicle": {"Ixx": "900 kg*m**2", "Iyy": "860 kg*m**2", "Izz_payload": "150 kg*m**2",
+                       "Izz_rotor": "420 kg*m**2", "Ixz_payload": "18 kg*m**2", "spin_rate": "55 rpm"},
+           "controller": {"gain": "120 N*m/rad", "stages": [{"type": "lead", "tau": "2.5 s"},
+                                                            {"type": "integral", "omega": "0.08 rad/s"},
+                                                            {"type": "lowpass2", "omega": "7 rad/s", "zeta": 0.6}]},
+           "dampers": [{"body": "payload", "mass": "2 kg", "position": ["0.9 m", "0 m", "0.6 m"], "axis": [0, 0, 1],
+                        "stiffness": "700 N/m", "damping": "8 N*s/m"},
+                       {"body": "rotor", "mass": "0.5 kg", "position": ["1.1 m", "0 m", "0 m"], "axis": [0, 0, 1],
+                        "stiffness": "400 N/m", "damping": "3 N*s/m"}],
+           "passive": {"payload_time_constant": "3000 s"},
+           "motor": {"torque_limit": "2 N*m"}}
+    r = acquire(design_from_dict(raw), SimOptions(duration=700.0))
+    assert r.despin_time_s is not None
+    lost = r.pointing_lost_at_s
+    assert lost is not None and lost > r.despin_time_s
+    assert np.max(np.abs(r.pointing_error_deg)) > 162
+    assert any("lost the payload" in w or "lost the azimuth" in w for w in r.warnings)
+    d = r.to_dict()
+    assert d["pointing_lost_at_s"] == lost and d["momentum_note"] and d["momentum_drift"] > 1e-6
+
+
+def test_the_held_example_has_no_lost_pointing_and_no_momentum_note(run):
+    d = run.to_dict()
+    assert d["pointing_lost_at_s"] is None and d["momentum_note"] is None

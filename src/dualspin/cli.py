@@ -563,10 +563,13 @@ def _simulate_acquisition(args, d, opt) -> int:
           f"{g(out['final_cone_angle_deg'], ' deg')}")
     print(f"  momentum exchanged (rotor): {g(out['momentum_exchanged_n_m_s'], ' N m s')} (rotor "
           f"{g(out['rotor_rate_initial_rad_s'], ' rad/s')} -> {g(out['rotor_rate_final_rad_s'], ' rad/s')})")
-    print(f"  final pointing error (azimuth from the hand-over attitude): {g(out['final_pointing_error_deg'], ' deg')}")
+    lost = out["pointing_lost_at_s"]
+    print(f"  final pointing error (azimuth from the hand-over attitude): {g(out['final_pointing_error_deg'], ' deg')}"
+          + (f" (POINTING LOST at {lost:.4g} s: the payload slips round)" if lost is not None else ""))
     print(f"  motor torque: peak {g(out['peak_motor_torque_n_m'], ' N m')}, RMS {g(out['rms_motor_torque_n_m'], ' N m')}; "
           f"saturated {g(out['saturation_time_s'], ' s')}")
-    print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)")
+    print(f"  inertial angular momentum drift: {out['momentum_drift']:.2e} (relative)"
+          + (f"; {out['momentum_note']}" if out["momentum_note"] else ""))
     for name in ("csv", "plot"):
         if getattr(args, name):
             print(f"  wrote {getattr(args, name)}")

@@ -45,6 +45,11 @@ SETTLE_AFTER_DESPIN = 600.0     # s: the default duration's time after the estim
 DESPIN_MARGIN = 1.25            # the default duration allows 1.25 times the estimated despin time
 
 
+LOST_DEG = 162.0     # pointing error past which the loop has lost the payload (0.9 x 180 deg)
+PASSIVE_NOTE = ("[passive] adds the equivalent damping torque -sigma J_t omega_t, an external torque: the angular "
+                "momentum is not conserved with it (the motor, friction, dampers and modes conserve it)")
+
+
 @dataclass
 class AcquisitionResult:
     """The despin acquisition: the whole record and its metrics (SI).
@@ -75,6 +80,7 @@ class AcquisitionResult:
     reference_azimuth: float | None
     Izz_rotor: float
     warnings: list = field(default_factory=list)
+    passive_rate: float = 0.0      # sigma of [passive] (1/s): an external torque, so H drifts with it
 
     @property
     def despin_time_s(self) -> float | None:
@@ -98,6 +104,22 @@ class AcquisitionResult:
         e = self.pointing_error_deg
         return None if e is None else float(abs(e[-1]))
 
+    @property
+    def pointing_lost_at_s(self) -> float | None:
+        """First time after the hand-over the pointing error passed 162 deg (0.9 x 180, where the sensed
+        azimuth wraps): the loop lost the payload, which then slips round; None while it held it."""
+        e = self.pointing_error_deg
+        if e is None:
+            return None
+        bad = np.abs(e) > LOST_DEG
+        return float(self.sim.t[self.handover_index + int(np.argmax(bad))]) if bad.any() else None
+
+    @property
+    def momentum_note(self) -> str | None:
+        """Why ``momentum_drift`` is not round-off: the equivalent passive damping is an external torque
+        (-sigma J_t omega_t, not momentum conserving); None without it."""
+        return PASSIVE_NOTE if self.passive_rate != 0 else None
+
     def to_dict(self) -> dict:
         """The ``simulate --scenario acquisition --json`` object (SI, angles in degrees)."""
         s = self.sim
@@ -110,8 +132,10 @@ class AcquisitionResult:
             "despin_time_s": self.despin_time_s,
             "peak_cone_angle_deg": s.peak_cone_angle_deg,
             "final_pointing_error_deg": self.final_pointing_error_deg,
+            "pointing_lost_at_s": self.pointing_lost_at_s,
             "momentum_exchanged_n_m_s": self.momentum_exchanged,
             "momentum_drift": s.momentum_drift,
+            "momentum_note": self.momentum_note,
             "initial_spin_rate_rad_s": self.initial_spin_rate,
             "initial_tilt_deg": math.degrees(self.tilt),
             "rotor_rate_initial_rad_s": float(s.rotor_rate[0]),
@@ -297,8 +321,15 @@ def acquire(design: Design, opt=None) -> AcquisitionResult:
         if np.any(np.abs(after) > res.torque_limit):
             notes.append("the pointing loop saturated the motor after the hand-over: its decay there is the "
                          "simulation's, not the linear theory's")
-    return AcquisitionResult(res, j, float(np.linalg.norm(omega0 - np.array([acq.initial_nutation_rate, 0, 0]))),
-                             tilt, K, acq.handover_rate, ref, v.Izz_rotor, notes)
+    out = AcquisitionResult(res, j, float(np.linalg.norm(omega0 - np.array([acq.initial_nutation_rate, 0, 0]))),
+                            tilt, K, acq.handover_rate, ref, v.Izz_rotor, notes,
+                            v.passive.rate if v.passive else 0.0)
+    lost = out.pointing_lost_at_s
+    if lost is not None and not any("lost the azimuth" in n for n in notes):
+        notes.append(f"the pointing loop lost the payload at t = {lost:.4g} s (the pointing error passed "
+                     f"{LOST_DEG:g} deg; the payload then slips round and the final pointing error means "
+                     "nothing): the motor cannot hold it against this nutation at motor.torque_limit")
+    return out
 
 
 class _MeanBelow:
