@@ -352,3 +352,27 @@ def test_cli_errors_are_one_line_naming_the_key(args, key, capsys):
     assert main(["montecarlo", "paper_despin", "--samples", "4", "--disperse", IXZ] + args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0], err
+
+
+def test_motor_and_sensor_dispersions_print_in_their_units(capsys):
+    """Dispersed [motor]/[sensor] keys have display names and units (the text printed them through a
+    registry that did not know them), and a dispersed torque limit changes the time in saturation."""
+    from pathlib import Path
+
+    from dualspin.cli import main
+
+    ex = Path(__file__).resolve().parents[1] / "docs" / "examples" / "acquisition.toml"
+    rc = main(["montecarlo", str(ex), "--simulate", "nonlinear", "--samples", "6", "--duration", "120",
+               "--disperse", "motor.torque_limit=uniform(0.05N*m,0.5N*m)",
+               "--disperse", "sensor.noise=uniform(0.001deg,0.01deg)", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    sat = out["percentiles"]["saturation_time_s"]
+    assert sat["99"] > sat["1"]
+    rc = main(["montecarlo", str(ex), "--simulate", "nonlinear", "--samples", "6", "--duration", "120",
+               "--disperse", "motor.torque_limit=uniform(0.05N*m,0.5N*m)",
+               "--disperse", "sensor.noise=uniform(0.001deg,0.01deg)"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "motor.torque_limit, uniform, low 0.05 N m, high 0.5 N m" in text
+    assert re.search(r"sensor\.noise, uniform, low 0\.001 deg, high 0\.01 deg", text), text

@@ -95,6 +95,17 @@ OTHER = {
     "damper.mass": ("damper mass", "m_d", "mass"), "damper.position": ("damper position", "b", "length"),
     "damper.stiffness": ("damper stiffness", "k_d", "stiffness"),
     "damper.damping": ("damper damping coefficient", "c_d", "damping"),
+    # [motor] and [sensor] (dualspin.hardware): dispersed by the time-domain Monte Carlo
+    "motor.torque_limit": ("motor torque limit", "T_max", "torque"),
+    "motor.rate_limit": ("motor torque slew-rate limit", "dT/dt_max", "torque_rate"),
+    "motor.friction_viscous": ("bearing viscous friction", "c_b", "rotational_damping"),
+    "motor.friction_coulomb": ("bearing Coulomb friction", "T_C", "torque"),
+    "motor.coulomb_rate": ("Coulomb friction smoothing rate", "ω_ε", "angular_rate"),
+    "motor.time_constant": ("motor time constant", "τ_m", "time"),
+    "sensor.sample_time": ("sensor sample time", "T_s", "time"),
+    "sensor.noise": ("sensor noise (1σ)", "σ_ψ", "angle"),
+    "sensor.quantization": ("sensor quantisation step", "q_ψ", "angle"),
+    "sensor.bias": ("sensor bias", "b_ψ", "angle"),
 }
 # the time-domain Monte Carlo's initial conditions (inputs) and per-sample metrics (results; dualspin.tdmc)
 INITIAL = {"initial.nutation_rate": ("initial transverse rate", "ω_x0", "angular_rate"),
