@@ -385,3 +385,24 @@ def test_the_reference_is_the_loop_the_run_flies(tables, ideal):
     assert r.tau_fit == pytest.approx(tau_ref, rel=0.01)
     tau_ideal = -1.0 / ideal.reference.roots["nutation"].real
     assert abs(r.tau_fit / tau_ideal - 1.0) > 0.03
+
+
+def test_a_noisy_sensor_is_named_when_a_mode_does_not_decay():
+    """With a noisy, quantised sensor the loop holds the flexible mode at a floor: the fit's warning
+    says the decay is not exponential and names the sensor as the cause; without the noise the same
+    run fits the reference root (so the diagnosis is the sensor's)."""
+    import tomllib
+    from pathlib import Path
+
+    from dualspin.simulate import SimOptions, simulate
+
+    raw = tomllib.loads((Path(__file__).resolve().parents[1] / "docs" / "examples" / "satellite.toml").read_text())
+    clean = simulate(design_from_dict(raw | {"sensor": {"sample_time": "0.02 s"}}),
+                     SimOptions(model="nonlinear", duration=600.0))
+    f = clean.fits["flex_modes.0"]
+    assert f.ok and "sensor" not in (f.warning or "")
+    noisy = simulate(design_from_dict(raw | {"sensor": {"sample_time": "0.02 s", "noise": "0.01 deg",
+                                                          "quantization": "0.002 deg"}}),
+                     SimOptions(model="nonlinear", duration=600.0))
+    w = noisy.fits["flex_modes.0"].warning or ""
+    assert "not exponential" in w and "sensor's noise" in w, w

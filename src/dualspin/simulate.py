@@ -566,6 +566,12 @@ def simulate(design: Design, opt: SimOptions = SimOptions(), analysis=None) -> S
             f = replace(f, warning="the nutation was not excited by the initial condition (nutation rate 0): "
                         "this is the nutation excited through the flexible modes' coupling"
                         + (f"; {f.warning}" if f.warning else ""))
+        sensor = getattr(design, "sensor", None)
+        if (f.warning and "not exponential" in f.warning and sensor is not None and opt.model == "nonlinear"
+                and (sensor.noise > 0 or sensor.quantization > 0)):
+            f = replace(f, warning=f.warning + f"; the sensor's noise ({math.degrees(sensor.noise):.3g} deg) and "
+                        f"quantisation ({math.degrees(sensor.quantization):.3g} deg) drive the loop, which holds "
+                        "the motion at a floor instead of letting it decay")
         res.fits[name] = f
         if not f.ok:
             res.fit_failures[name] = f.warning
