@@ -376,7 +376,7 @@ def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path
 
 def test_integrator_segments_take_the_steps_of_one_call():
     from dualspin.core import nonlinear as nl
-    from dualspin.simulate import SimOptions, _nonlinear
+    from dualspin.simulate import SimOptions, _nonlinear, integrate_run
     from dualspin.params import one_point
     import dualspin
 
@@ -385,7 +385,8 @@ def test_integrator_segments_take_the_steps_of_one_call():
     proto = _nonlinear(d, one_point(d.vehicle, d.controller), t[:2], SimOptions())
     P, y0 = proto.params, proto.state0
     one, n1, ok1, _ = nl.integrate(y0, t, P, 1e-10, 1e-12, 0.025, 10**7)
-    seg, n2, ok2 = nl.integrate_segments(y0, t, P, 1e-10, 1e-12, 0.025, 10**7, seconds=1e-5)
+    opt = SimOptions(rtol=1e-10, atol=1e-12, max_steps=10**7)
+    seg, n2, ok2, _, _ = integrate_run(y0, t, P, opt, seconds=1e-5)
     assert ok1 and ok2 and n1 == n2
     assert np.array_equal(one, seg)
 

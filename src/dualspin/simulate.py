@@ -806,11 +806,7 @@ def _nonlinear(design: Design, b: Batch, t: np.ndarray, opt: SimOptions, control
     y0[L.rotor_rate] = v.spin_rate
     y0[L.span("q")] = q0
     set_inertial_frame(y0, P)
-    U = None
-    if every:
-        Y, steps, ok, _, U = integrate_run(y0, t, P, opt, every=every, sensor=design.sensor)
-    else:
-        Y, steps, ok = nl.integrate_segments(y0, t, P, opt.rtol, opt.atol, (t[1] - t[0]) / 4, opt.max_steps)
+    Y, steps, ok, _, U = integrate_run(y0, t, P, opt, every=every, sensor=design.sensor if every else None)
     notes = []
     if not ok:
         t = t[:Y.shape[0]]
@@ -888,7 +884,7 @@ def _nonlinear_sampled(design: Design, b: Batch, opt: SimOptions, duration: floa
 
 def integrate_run(y0, t, P, opt: SimOptions, stop=None, every: int = 0, sensor=None, seconds: float | None = None):
     """The nonlinear model integrated on the output grid ``t`` in segments of about ``seconds`` of wall
-    time (:func:`dualspin.core.nonlinear.integrate_segments`: Ctrl-C is seen between segments), with a
+    time (Ctrl-C is seen between segments, the step sequence that of one call), with a
     sampled sensor (``every`` > 0: sampled at t[0], t[every], ..., :func:`~dualspin.core.nonlinear.integrate_sensed`,
     segments cut at sample instants, the noise :meth:`dualspin.hardware.Sensor.noise_samples`) and an
     optional ``stop(Y) -> bool array``: the run ends after the segment holding the first sample where it holds.

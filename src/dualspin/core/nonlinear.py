@@ -906,7 +906,7 @@ def integrate(y0, t_out, P, rtol, atol, h0, max_steps):
     """DOP853 (scipy's tableau, error norm and step control) sampled on ``t_out``, from the step ``h0``.
 
     Returns ``(Y, steps, ok, h)``; on failure Y holds the samples reached; ``h`` is the step the
-    controller would take next, so that a run split into segments (:func:`integrate_segments`) takes
+    controller would take next, so that a run split into segments (:func:`dualspin.simulate.integrate_run`) takes
     the steps of one call. The arguments are converted to the one compiled specialisation's types.
     Raises np.linalg.LinAlgError when the state stops being finite.
     """
@@ -1046,39 +1046,6 @@ def integrate_batch(Y0, t_out, params, rtol, atol, h0, max_steps, every=0, noise
 
 
 SEGMENT_SECONDS = 0.1      # wall time of one compiled segment: Ctrl-C is seen between segments
-
-
-def integrate_segments(y0, t_out, P, rtol, atol, h0, max_steps, seconds: float = SEGMENT_SECONDS):
-    """:func:`integrate` in segments of about ``seconds`` of wall time each (the number of output
-    samples per segment adapts), so that the interpreter sees a signal (Ctrl-C, SIGTERM) within a
-    segment's time: the compiled loop cannot be interrupted. The step sequence is that of one call
-    (each segment starts from the previous one's next step). Returns ``(Y, steps, ok)``."""
-    import time
-
-    Y = np.empty((t_out.size, y0.size))
-    Y[0] = y0
-    j, k, h, steps, y = 0, 16, h0, 0, np.asarray(y0, float)
-    while j < t_out.size - 1:
-        hi = min(j + k, t_out.size - 1)
-        start = time.perf_counter()
-        try:
-            seg, n, ok, h = integrate(y, t_out[j:hi + 1], P, rtol, atol, h, max_steps - steps)
-        except np.linalg.LinAlgError:      # the state stopped being finite inside a step (a divergence)
-            return Y[:j + 1], steps, False
-        except SystemError as e:
-            # a signal handler that raised while the compiled dispatcher ran (Ctrl-C, SIGTERM): the
-            # dispatcher reports it as a SystemError caused by the handler's exception
-            if isinstance(e.__cause__, KeyboardInterrupt):
-                raise e.__cause__ from None
-            raise
-        took = time.perf_counter() - start
-        steps += n
-        Y[j + 1:j + seg.shape[0]] = seg[1:]
-        if not ok:
-            return Y[:j + seg.shape[0]], steps, False
-        y, j = seg[-1], hi
-        k = int(min(max(k * seconds / max(took, 1e-6), 1), 2 * k + 16))
-    return Y, steps, True
 
 
 def _columns(Y, i, n=None):
