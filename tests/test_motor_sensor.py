@@ -406,3 +406,27 @@ def test_a_noisy_sensor_is_named_when_a_mode_does_not_decay():
                      SimOptions(model="nonlinear", duration=600.0))
     w = noisy.fits["flex_modes.0"].warning or ""
     assert "not exponential" in w and "sensor's noise" in w, w
+
+
+def test_analyze_says_which_linear_parts_it_leaves_to_the_simulation(capsys):
+    """analyze is of the configured G(s): with a motor lag and a sampled sensor it says they are not
+    in it (text and JSON), where simulate's reference adds them; with ideal parts it says nothing."""
+    import tomllib
+    from importlib import resources
+
+    d = tomllib.loads((resources.files("dualspin") / "data" / "paper_despin.toml").read_text("utf-8"))
+    d.update(motor={"torque_limit": "5 N*m", "time_constant": "0.05 s"}, sensor={"sample_time": "0.1 s"})
+    from pathlib import Path
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        from dualspin.config import to_toml
+        f = Path(tmp) / "hw.toml"
+        f.write_text(to_toml(d))
+        assert main(["analyze", str(f)]) == 0
+        text = capsys.readouterr().out
+        assert "the motor lag (0.05 s) and the sensor's hold as a 0.05 s delay are not in it" in text
+        assert main(["analyze", str(f), "--json"]) == 0
+        m = json.loads(capsys.readouterr().out)["motor"]
+        assert m["not_in_this_analysis"] == ["the motor lag (0.05 s)", "the sensor's hold as a 0.05 s delay"]
+    assert main(["analyze", "paper_despin"]) == 0
+    assert "not in it" not in capsys.readouterr().out

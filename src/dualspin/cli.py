@@ -712,9 +712,22 @@ def cmd_analyze(args) -> int:
     from .config import load
     from .textout import analysis_text
 
+    from .hardware import linear_equivalent
+
     d = load(args.config)
     a = analyze(d.vehicle, d.controller, d.name, motor=d.motor, nutation_rate=_nutation_rate(args))
-    print(dumps(a.to_dict()) if args.json else analysis_text(a, _display(args, d)))
+    out = a.to_dict()
+    # the analysis is of G(s) as configured; what of the real parts is linear enters simulate's reference
+    left = linear_equivalent(d.controller, d.motor, d.sensor)[1]
+    if args.json:
+        if out.get("motor") is not None:
+            out["motor"]["not_in_this_analysis"] = left
+        print(dumps(out))
+        return 0
+    print(analysis_text(a, _display(args, d)))
+    if left:
+        print(f"  note: this analysis is of the configured G(s); {' and '.join(left)} are not in it "
+              "(simulate's reference root adds them)")
     return 0
 
 

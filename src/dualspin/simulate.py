@@ -462,7 +462,8 @@ def exact_reference(design: Design, opt: SimOptions = SimOptions(), analysis=Non
                                   smp.sample_time, smp.compute_delay)
         lam = np.linalg.eigvals(Phi).astype(complex)
         lam = lam[np.abs(lam) > 1e-300]
-        return Reference("exact z-domain root of the sampled loop, net (s = ln z / T)" + lin, roots,
+        hw = f" (with {' and '.join(added)}, discretised with the controller)" if added else ""
+        return Reference("exact z-domain root of the sampled loop, net (s = ln z / T)" + hw + lin, roots,
                          np.log(lam) / smp.sample_time)
     roots = {m.name: complex(m.net.root) for m in a.modes}
     hw = f"; with {' and '.join(added)}" if added else ""
