@@ -236,6 +236,15 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _print_redraws_and_files(args, out) -> None:
+    """The Monte Carlo text's last lines: the redrawn non-physical draws per key, the files written."""
+    if out["rejected"]:
+        print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
+    for f in (args.csv, args.out):
+        if f:
+            print(f"  wrote {f}")
+
+
 def _print_dispersions(D, dispersions) -> None:
     """One line per dispersed key, its numbers in the key's display unit (``D``)."""
     for disp in dispersions:
@@ -325,11 +334,7 @@ def cmd_montecarlo(args) -> int:
         for w in worst:
             print("    " + ", ".join(f"{a} {D.text(a if '.' in a else f'{k}.{a}', b, '{:.6g}')}"
                                      for a, b in w.items() if a != "index") + f" (sample {w['index']})")
-    if out["rejected"]:
-        print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
-    for f in (args.csv, args.out):
-        if f:
-            print(f"  wrote {f}")
+    _print_redraws_and_files(args, out)
     return 0
 
 
@@ -402,11 +407,7 @@ def _print_td_montecarlo(args, d, disps, out) -> int:
     for n, what in notes:
         if n:
             print(f"  {n} {what}")
-    if out["rejected"]:
-        print("  redrawn non-physical draws: " + ", ".join(f"{k} {v}" for k, v in out["rejected"].items()))
-    for f in (args.csv, args.out):
-        if f:
-            print(f"  wrote {f}")
+    _print_redraws_and_files(args, out)
     return 0
 
 
