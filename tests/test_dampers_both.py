@@ -536,3 +536,19 @@ def test_floquet_with_a_delay_moves_the_root_as_the_eigenvalue_does(delay):
     shift_eig = net((PAYLOAD,), delay) - net((PAYLOAD,), 0.0)
     assert np.isfinite(shift_floquet) and abs(shift_floquet.real) > 0
     assert shift_floquet == pytest.approx(shift_eig, rel=1e-3)
+
+
+def test_the_report_lists_every_damper_with_its_body_and_position():
+    """The report's vehicle table has a row per damper (body, mass, rest point component by component,
+    in the input's units) and each per-body passive time constant: a damper's position is a vector,
+    which the table used to hand to the scalar formatter (TypeError with any damper)."""
+    from dualspin.display import Display
+    from dualspin.report import _vehicle_rows
+
+    r = raw() | {"passive": {"payload_time_constant": "3000 s"}}
+    d = design_from_dict(r)
+    rows = _vehicle_rows(d, Display(d.raw))
+    text = [" ".join(str(c) for c in row) for row in rows]
+    assert any(t.startswith("damper 0 (rotor)") and "at (0.8 m, 0.6 m, 0 m)" in t for t in text), text
+    assert any(t.startswith("damper 1 (payload)") and "at (0 m, 0 m, 1 m)" in t for t in text), text
+    assert any("τ_P" in t and "3000 s" in t for t in text), text

@@ -106,7 +106,8 @@ def _vehicle_rows(design, D) -> list:
     for i, dm in enumerate(v.dampers):
         p = "damper." if (len(v.dampers) == 1 and "damper" in design.raw) else f"dampers.{i}."
         rows.append([f"damper {i} ({dm.body})", t(p + "mass", dm.mass),
-                     f"at {t(p + 'position', dm.position)} along {tuple(round(x, 4) for x in dm.axis)}, "
+                     f"at ({', '.join(t(p + 'position', x) for x in dm.position)}) along "
+                     f"{tuple(round(x, 4) for x in dm.axis)}, "
                      f"k {t(p + 'stiffness', dm.stiffness)}, c {t(p + 'damping', dm.damping)}"])
     return [[html.escape(r[0])] + r[1:] for r in rows]
 
