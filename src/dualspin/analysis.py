@@ -696,11 +696,13 @@ def _nutation_dampers(d: dict, v: DualSpinVehicle, fl: dict) -> None:
 
 def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
     """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain (central difference
-    on the one solver, the loop gain scaled by 1 -+ ``step``)."""
+    on the one solver, the loop gain scaled by 1 -+ ``step``). With passive damping only the net
+    roots are solved (``evaluate_batch(net_only=True)``, the same roots); without, the net root is
+    the loop's."""
     two = b.take(np.array([0, 0]))
     k = np.array([1.0 - step, 1.0 + step])
     two = replace(two, num=[np.asarray(x) * k for x in two.num])
-    cols, _ = evaluate_batch(two)
+    cols, _ = evaluate_batch(two, net_only=bool(two.has_passive))
     names = [c[:-len(".net_root_re")] for c in cols if c.endswith(".net_root_re")]
     dl = math.log((1 + step) / (1 - step))
     return [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]

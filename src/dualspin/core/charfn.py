@@ -54,6 +54,9 @@ class Batch:
     values: dict = field(default_factory=dict)   # the SI parameter arrays it was built from (by name)
     valid: np.ndarray | None = None              # physical points (where the builder collected them)
     invalid: dict = field(default_factory=dict)  # parameter name -> number of points that failed its check
+    # (passive, exclude) -> the scaled dipoles of :func:`_plant_terms` (computed once per batch: a
+    # continuation evaluates Phi some hundred times on one batch); not copied by replace() or take()
+    _dipoles: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def take(self, idx) -> "Batch":
         """The sub-batch of points ``idx``."""
@@ -127,11 +130,27 @@ def _scaled_dipoles(p: PlantParams, exclude=None):
     return W, C
 
 
+def _batch_dipoles(b: Batch, passive, exclude):
+    """:func:`_scaled_dipoles` of the batch's plant (with its passive dissipation, or ``sigma`` = 0),
+    and the mask of the flexible modes without coupling (rho = 0; None if there is none): each is a
+    factor w of both W and S, which :func:`_plant_terms` divides out, so that Phi keeps only the
+    roots that the loop moves (the mode's own root is its uncoupled root). Computed once per batch."""
+    key = (bool(passive), exclude)
+    hit = b._dipoles.get(key)
+    if hit is None:
+        p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
+        Wc, Cc = _scaled_dipoles(p, exclude)
+        m = Wc[0].shape[0]
+        flex = np.arange(m) >= (1 if (p.nutation and exclude != 0) else 0)
+        free = (Cc[0] == 0) & flex.reshape((m,) + (1,) * (Cc[0].ndim - 1))
+        hit = b._dipoles[key] = (Wc, Cc, free if np.any(free) else None)
+    return hit
+
+
 def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
     """(W, S) of the (scaled) dipoles at ``s`` (values, or :class:`Dual` with ``s`` a Dual), O(m)
     vectorised products (:func:`~dualspin.core.plant._combine`'s algebra without a division)."""
-    p = b.plant if passive else b.plant._replace(sigma=np.zeros_like(b.plant.sigma))
-    Wc, Cc = _scaled_dipoles(p, exclude)
+    Wc, Cc, free = _batch_dipoles(b, passive, exclude)
     dual = isinstance(s, Dual)
     sv = s.v if dual else np.asarray(s, complex)
     eps = np.asarray(eps, float)
@@ -142,11 +161,7 @@ def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
     m = w.shape[0]
     shape = np.broadcast_shapes(w.shape[1:], np.shape(sv))
     w, c, wd, cd = (np.broadcast_to(x, (m,) + shape) for x in (w, c, wd, cd))
-    # a flexible mode without coupling (rho = 0) is a factor w of both W and S: divide it out, so that
-    # Phi keeps only the roots that the loop moves (the mode's own root is its uncoupled root)
-    flex = np.arange(m) >= (1 if (p.nutation and exclude != 0) else 0)
-    free = (Cc[0] == 0) & flex.reshape((m,) + (1,) * (Cc[0].ndim - 1))
-    if np.any(free):
+    if free is not None:
         free = np.broadcast_to(free, w.shape)
         w, wd = np.where(free, 1.0, w), np.where(free, 0.0, wd)
     if model not in MODELS:
@@ -224,18 +239,53 @@ def uses_matrix(b: Batch, model="coupled", passive=False) -> bool:
     return model == "coupled" and passive and b.plant.has_damper
 
 
-def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False) -> Dual:
+def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False, derivative=True) -> Dual:
     """Phi(s) and Phi'(s) for every point: Izz s^2 D_G S + N_G exp(-s T) W (module docstring);
-    by the polynomial matrix of the plant where there is a damper (:func:`uses_matrix`)."""
+    by the polynomial matrix of the plant where there is a damper (:func:`uses_matrix`).
+
+    ``derivative`` False: Phi only (an array), the same values. The dual arithmetic of
+    :class:`Dual` is written out on plain arrays, operation for operation (the same bits, without an
+    object per operation: a continuation evaluates Phi some hundred times)."""
     if uses_matrix(b, model, passive):
-        return characteristic_matrix(b, s, eps, passive)
-    S_ = Dual(np.asarray(s, complex), np.ones(np.shape(s), complex))
-    W, S = _plant_terms(b, S_, eps, model, passive)
-    N, D = horner(b.num, S_), horner(b.den, S_)
-    if np.any(b.delay):
-        e = np.exp(-S_.v * b.delay)
-        N = N * Dual(e, -b.delay * e)
-    return b.plant.Izz * S_ * S_ * D * S + N * W
+        f = characteristic_matrix(b, s, eps, passive)
+        return f if derivative else f.v
+    sv = np.asarray(s, complex)
+    T = b.delay
+    if not derivative:
+        W, S = _plant_terms(b, sv, eps, model, passive)
+        N, D = _horner_value(b.num, sv), _horner_value(b.den, sv)
+        if np.any(T):
+            N = N * np.exp(-sv * T)
+        return (sv * b.plant.Izz) * sv * D * S + N * W
+    sd = np.ones(np.shape(s), complex)
+    W, S = _plant_terms(b, Dual(sv, sd), eps, model, passive)
+    Nv, Nd = _horner_dual(b.num, sv, sd)
+    Dv, Dd = _horner_dual(b.den, sv, sd)
+    if np.any(T):
+        e = np.exp(-sv * T)
+        Nv, Nd = Nv * e, Nd * e + Nv * (-T * e)
+    av, ad = sv * b.plant.Izz, sd * b.plant.Izz                 # Izz s
+    av, ad = av * sv, ad * sv + av * sd                         # Izz s^2
+    av, ad = av * Dv, ad * Dv + av * Dd                         # Izz s^2 D_G
+    av, ad = av * S.v, ad * S.v + av * S.d                      # Izz s^2 D_G S
+    return Dual(av + Nv * W.v, ad + (Nd * W.v + Nv * W.d))      # + N_G e^{-sT} W
+
+
+def _horner_value(coefs, sv):
+    """:func:`~dualspin.core.controller.horner` at the plain ``sv``."""
+    p = coefs[0] + 0 * sv
+    for c in coefs[1:]:
+        p = p * sv + c
+    return p
+
+
+def _horner_dual(coefs, sv, sd):
+    """:func:`~dualspin.core.controller.horner` at the dual number (sv, sd), as two arrays: the
+    operations of :class:`Dual`, written out."""
+    pv, pd = coefs[0] + 0 * sv, sd * 0
+    for c in coefs[1:]:
+        pv, pd = pv * sv + c, pd * sv + pv * sd
+    return pv, pd
 
 
 def _controller_duals(b: Batch, S_: Dual):

@@ -251,7 +251,8 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
 
 def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6):
     """dPhi/deps by central differences (Phi is polynomial in eps)."""
-    return (characteristic(b, s, eps + de, model, passive).v - characteristic(b, s, eps - de, model, passive).v) / (2 * de)
+    return (characteristic(b, s, eps + de, model, passive, derivative=False)
+            - characteristic(b, s, eps - de, model, passive, derivative=False)) / (2 * de)
 
 
 def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
