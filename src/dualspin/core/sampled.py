@@ -48,8 +48,8 @@ def _gammas(A: np.ndarray, B: np.ndarray, T: float, tau_d: float):
         E = expm(M)
         return E[:n, :n], E[:n, n]
 
-    Phi, _ = phi_gamma(T)
-    P1, G0 = phi_gamma(T - tau_d)
+    Phi, G = phi_gamma(T)
+    P1, G0 = (Phi, G) if tau_d == 0 else phi_gamma(T - tau_d)      # T - 0 is T: the same exponential
     _, Gd = phi_gamma(tau_d)
     return Phi, G0, P1 @ Gd
 
@@ -94,13 +94,21 @@ def z_roots(p: PlantParams, ctrl, T: float, td: float, starts: list, steps: int 
     # rotate_repeated) keeps its uncoupled root; the others are tracked among the remaining eigenvalues
     fixed = [z0 for name, z0 in starts if name.startswith("flex_modes.")
              and float(p.delta2[int(name.split(".")[1])]) == 0.0]
+    path = np.linspace(0, 1, steps + 1)[1:]
+    eigs = {}                                     # the eigenvalues along the path, shared by the modes
+
+    def eigenvalues(j):
+        if j not in eigs:
+            eigs[j] = np.linalg.eigvals(closed_loop_z(_scaled(p, path[j]), ctrl, T, td))
+        return eigs[j]
+
     for name, z0 in starts:
         if name.startswith("flex_modes.") and float(p.delta2[int(name.split(".")[1])]) == 0.0:
             modes[name] = complex(np.log(z0) / T)
             continue
         z = z0
-        for eps in np.linspace(0, 1, steps + 1)[1:]:
-            ev = np.linalg.eigvals(closed_loop_z(_scaled(p, eps), ctrl, T, td))
+        for j in range(path.size):
+            ev = eigenvalues(j)
             for zf in fixed:                      # one eigenvalue per uncoupled mode is that mode's
                 k = np.argmin(np.abs(ev - zf))
                 if abs(ev[k] - zf) <= 1e-9 * abs(zf):
