@@ -16,6 +16,8 @@ import pytest  # noqa: E402
 
 from dualspin import Controller, DualSpinVehicle, FlexMode, load_example
 
+from . import forkcli
+
 SLUG_FT2 = 1.3558179483314004           # kg m^2 per slug ft^2 (by definition of slug and ft)
 FT_LBF = 1.3558179483314004             # N m per ft lbf
 RPM = 2 * math.pi / 60                  # rad/s per rpm
@@ -48,8 +50,10 @@ class CliRun:
 
 @pytest.fixture(scope="session")
 def shared_cli(tmp_path_factory):
-    """``run(*argv, timeout=...)``: ``dualspin ARGV`` in a subprocess (cwd: the repository), run once
-    for all the tests that check the same command (same argv): a :class:`CliRun`. ``{out}`` in an
+    """``run(*argv, timeout=..., fresh=False)``: ``dualspin ARGV`` in a process of its own (cwd: the
+    repository; forked by :mod:`tests.forkcli`, or with ``fresh`` a new interpreter: a run whose
+    time is checked), run once for all the tests that check the same command (same argv): a
+    :class:`CliRun`. ``{out}`` in an
     argument is replaced by a fresh folder of the run's own (``CliRun.out``). Tests that share a run
     carry the same ``xdist_group`` so that they meet on one worker; a test that checks the run's time
     is marked ``timing``, and so is every test that may start that run."""
@@ -61,14 +65,17 @@ def shared_cli(tmp_path_factory):
     root = Path(__file__).resolve().parents[1]
     runs: dict[tuple, CliRun] = {}
 
-    def run(*argv, timeout: float = 300) -> CliRun:
+    def run(*argv, timeout: float = 300, fresh: bool = False) -> CliRun:
         argv = tuple(str(a) for a in argv)
         if argv not in runs:
             out = tmp_path_factory.mktemp("cli")
             args = [a.replace("{out}", str(out)) for a in argv]
             t0 = time.perf_counter()
-            p = subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True,
-                               timeout=timeout, cwd=root)
+            if fresh:
+                p = subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True,
+                                   timeout=timeout, cwd=root)
+            else:
+                p = forkcli.run(args, timeout=timeout, cwd=root)
             runs[argv] = CliRun(p, time.perf_counter() - t0, out)
         return runs[argv]
 
@@ -112,6 +119,9 @@ def pointing_vehicle(zeta=0.0, frequency=15.547, delta2=4.55) -> DualSpinVehicle
 #   test the exclusive one (behind a turnstile, so that it is not starved), so nothing of this run
 #   runs beside it and its figure means what it meant in a serial run.
 # * The numba cache is filled before the workers start (``_warm_numba_cache``).
+# * A test of the command line runs ``dualspin ARGV`` as a process of its own forked from a
+#   pre-imported interpreter (:mod:`tests.forkcli`, one per worker): a fresh interpreter where the
+#   test checks what a fresh one does (start-up, wall time, memory, signals, a first compilation).
 # * Checked for xdist: every test writes under its own ``tmp_path`` (the README's and the shared runs'
 #   outputs too), no test binds a fixed port (the Dask tests start LocalClusters on free ports and
 #   try closed ones), hypothesis' example database (``.hypothesis/``, the fuzz tests use none) is
@@ -150,7 +160,8 @@ class _XdistController:
 # Before the workers start, the controller runs these commands in one process so that numba's
 # on-disk cache holds every compiled kernel: in a fresh clone each worker, and each ``dualspin``
 # process of the first minute, would otherwise compile them again (about 20 s each, at once). With a
-# warm cache this costs one start-up. A failure here is ignored: the tests report it.
+# warm cache (numba's own index says so) it costs one import. A failure here is ignored: the tests
+# report it.
 _WARM_UP = [
     ["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:300",
      "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:300", "--exact", "--csv", "{tmp}/w.csv"],
@@ -159,7 +170,9 @@ _WARM_UP = [
     ["simulate", "paper_despin", "--model", "nonlinear", "--duration", "20"],
     ["montecarlo", "paper_despin", "--samples", "100000", "--disperse", "vehicle.Ixz_payload=normal(30,3) slug*ft**2"],
 ]
-_WARM_CODE = ("import json, sys\nfrom dualspin.cli import main\n"
+_WARM_CODE = ("import json, sys\nfrom dualspin.core import kernels, nonlinear\n"
+              "if kernels.is_cached() and nonlinear.is_cached():\n    sys.exit(0)\n"
+              "from dualspin.cli import main\n"
               "for argv in json.loads(sys.argv[1]):\n    main(argv)\n")
 
 

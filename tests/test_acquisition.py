@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -20,6 +18,8 @@ from dualspin.errors import ConfigError
 from dualspin.hardware import Acquisition
 from dualspin.scenario import acquire, all_spun_state
 from dualspin.simulate import SimOptions
+
+from . import forkcli
 
 LIMIT = 20.0        # N m: a fast despin of example 1 (the loop's own demand at 0.005 rad/s is ~0.34 N m)
 
@@ -96,9 +96,8 @@ def test_the_json_text_csv_and_figure(tmp_path):
     f.write_text(tomlkit.dumps(_raw(motor={"torque_limit": f"{LIMIT} N*m"}, acquisition={"handover_rate": "2 deg/s"})),
                  "utf-8")
     png, csv = tmp_path / "acq.png", tmp_path / "acq.csv"
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), "--scenario", "acquisition",
-                        "--duration", "200", "--json", "--plot", str(png), "--csv", str(csv)],
-                       capture_output=True, text=True, timeout=120)
+    p = forkcli.run(["simulate", str(f), "--scenario", "acquisition", "--duration", "200", "--json", "--plot", str(png),
+                     "--csv", str(csv)], timeout=120)
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     for key in ("despin_time_s", "peak_cone_angle_deg", "final_pointing_error_deg", "momentum_drift",
@@ -111,8 +110,7 @@ def test_the_json_text_csv_and_figure(tmp_path):
 
     schema = json.loads((resources.files("dualspin") / "data" / "schema" / "simulate.schema.json").read_text())
     jsonschema.validate(out, schema)
-    text = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), "--scenario", "acquisition",
-                           "--duration", "100"], capture_output=True, text=True, timeout=120).stdout
+    text = forkcli.run(["simulate", str(f), "--scenario", "acquisition", "--duration", "100"], timeout=120).stdout
     assert "despin time" in text and "momentum exchanged" in text and "final pointing error" in text
 
 

@@ -13,14 +13,14 @@ import json
 import math
 import os
 import re
-import subprocess
-import sys
 from importlib import resources
 from pathlib import Path
 
 import pytest
 
 from dualspin.cli import main
+
+from . import forkcli
 
 DATA = resources.files("dualspin") / "data"
 DESPIN = (DATA / "paper_despin.toml").read_text(encoding="utf-8")
@@ -325,8 +325,7 @@ def test_invalid_toml(tmp_path, capsys, old, new):
 
 def _run(*args, cwd=None):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=300)
+    return forkcli.run(args, cwd=cwd, env=env, timeout=300)
 
 
 @pytest.mark.parametrize("case_id", ["Ixz-makes-r-ge-1", "unknown-stage-type", "flex-effective-inertia-equals-Izz_payload",

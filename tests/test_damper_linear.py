@@ -11,8 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -37,6 +35,8 @@ from dualspin.plant import plant_params, state_names
 from dualspin.results import evaluate_batch
 from dualspin.simulate import SimOptions, simulate
 from dualspin.vehicle import point_mass_inertia
+
+from . import forkcli
 
 OMEGA_N = 900 * 50 * 2 * math.pi / 60 / 1400          # rad/s, Eq. 5
 BASE = {
@@ -393,9 +393,7 @@ def test_cli_sweep_varies_damper_stiffness(tmp_path):
     d = design(damper())
     path = tmp_path / "damper.toml"
     path.write_text(to_toml(d.raw))
-    out = subprocess.run([sys.executable, "-m", "dualspin.cli", "sweep", str(path), "--vary",
-                          "damper.stiffness=10N/m:40N/m:4", "--exact", "--json"],
-                         capture_output=True, text=True, check=True)
+    out = forkcli.run(["sweep", str(path), "--vary", "damper.stiffness=10N/m:40N/m:4", "--exact", "--json"], check=True)
     pts = json.loads(out.stdout)["points"]
     assert [p["damper.stiffness"] for p in pts] == pytest.approx([10.0, 20.0, 30.0, 40.0])
     di = design(damper() | {"stiffness": 30.0})

@@ -10,6 +10,8 @@ from dualspin import montecarlo as mc
 from dualspin import sweep as sw
 from dualspin.distributed import close, connect
 
+from . import forkcli
+
 
 @pytest.fixture(scope="module")
 def client():
@@ -49,11 +51,9 @@ def test_unreachable_scheduler_is_a_one_line_error():
 
 def test_cli_dask_local_equals_the_local_run():
     import json
-    import subprocess
-    import sys
-    base = [sys.executable, "-m", "dualspin.cli", "montecarlo", "paper_despin", "--samples", "3000", "--chunk", "1000",
+    base = ["montecarlo", "paper_despin", "--samples", "3000", "--chunk", "1000",
             "--disperse", "vehicle.spin_rate=uniform(60rpm,80rpm)", "--seed", "5", "--json"]
-    local = subprocess.run(base, capture_output=True, text=True, timeout=300)
-    remote = subprocess.run(base + ["--dask", "local"], capture_output=True, text=True, timeout=300)
+    local = forkcli.run(base, timeout=300)
+    remote = forkcli.run(base + ["--dask", "local"], timeout=300)
     assert local.returncode == remote.returncode == 0, remote.stderr
     assert json.loads(local.stdout) == json.loads(remote.stdout)

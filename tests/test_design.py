@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 import time
 import tomllib
 
@@ -16,10 +14,11 @@ from dualspin.config import design_from_dict, set_path, to_toml
 from dualspin.design import parse_constraint, parse_free, stable_bands
 from dualspin.margins import rigid_loop_margins
 
+from . import forkcli
 
-def _cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+
+def _cli(*args, timeout=300, fresh=False):
+    return forkcli.run(args, timeout=timeout, fresh=fresh)
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +60,7 @@ def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path)
     t0 = time.perf_counter()
     p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--free", "controller.stages.0.tau=0.3:10",
              "--objective", "nutation", "--constraint", "phase_margin>=30deg", "--constraint", "crossover<=1.2rad/s",
-             "-o", str(out))
+             "-o", str(out), fresh=True)
     elapsed = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr
     assert elapsed < 60

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import math
 import re
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
@@ -24,6 +22,7 @@ from dualspin.display import SYSTEMS, Display, entry, unit_as_written
 from dualspin.params import design_parameters, parameter_kind
 from dualspin import sweep as sw
 
+from . import forkcli
 from .vehicles import damper_config, random_config
 
 SI_VEHICLE = """# an SI vehicle of our own
@@ -55,7 +54,7 @@ SI_ONLY = re.compile(r"\bkg\b|N m|N\*m|N·m")
 
 
 def _cli(*args):
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True, timeout=300)
+    p = forkcli.run(args, timeout=300)
     assert p.returncode == 0, p.stderr
     return p.stdout + p.stderr
 

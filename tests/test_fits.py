@@ -17,8 +17,6 @@ from __future__ import annotations
 import inspect
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -28,6 +26,8 @@ from dualspin.config import design_from_dict, to_toml
 from dualspin.core import nonlinear as nl
 from dualspin.core.fit import DecayFit, fit_decay, fit_mode
 from dualspin.simulate import SimOptions, exact_reference, simulate
+
+from . import forkcli
 
 
 def _vehicle(frequency="1.3 Hz", effective_inertia=10.0, zeta=0.002, **extra):
@@ -175,8 +175,7 @@ def test_reference_names_the_damper_and_uses_the_net_root():
 def _cli(tmp_path, design, *args):
     f = tmp_path / "d.toml"
     f.write_text(to_toml(design.raw))
-    return subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), *args],
-                          capture_output=True, text=True, check=True)
+    return forkcli.run(["simulate", str(f), *args], check=True)
 
 
 def test_simulate_json_keeps_its_keys_and_adds_reference_and_warnings(tmp_path, both):

@@ -22,6 +22,8 @@ from dualspin.config import design_from_dict, load
 from dualspin.errors import ConfigError
 from dualspin.units import KINDS, MAX_QUANTITY_CHARS, MAX_STAGES, cli_quantity, parse_quantity
 
+from . import forkcli
+
 DATA = resources.files("dualspin") / "data"
 DESPIN = (DATA / "paper_despin.toml").read_text(encoding="utf-8")
 POINTING = (DATA / "paper_pointing.toml").read_text(encoding="utf-8")
@@ -63,8 +65,7 @@ def assert_one_line_error(rc, err: str, key: str, *parts: str) -> str:
 def run_subprocess(argv, cwd) -> tuple[int, str]:
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     try:
-        p = subprocess.run([sys.executable, "-m", "dualspin.cli", *argv], capture_output=True, text=True,
-                           timeout=TIMEOUT, cwd=cwd, env=env)
+        p = forkcli.run(argv, timeout=TIMEOUT, cwd=cwd, env=env)
     except subprocess.TimeoutExpired:
         pytest.fail(f"dualspin {' '.join(argv)[:80]} did not finish in {TIMEOUT} s")
     return p.returncode, p.stderr

@@ -27,6 +27,8 @@ from dualspin.margins import rigid_loop_margins
 from dualspin.output import dumps
 from dualspin.params import make_batch
 
+from . import forkcli
+
 STEP_DB = 0.1     # the root checks sit this far inside and outside each margin
 
 
@@ -472,17 +474,14 @@ def test_batch_digital_margins_equal_the_single_loop_ones(T, td, gain):
 def test_tune_constrains_the_digital_loop(tmp_path):
     """With a digital controller the constraints hold on the digital loop: analyze's sampled.loop of
     the written design meets them, with the tuner's own numbers."""
-    import subprocess
-    import sys
     from dualspin import load
     from dualspin.config import to_toml
     f = tmp_path / "digital.toml"
     f.write_text(to_toml(_sampled(0.2).raw))
     out = tmp_path / "tuned.toml"
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "tune", str(f), "--free", "controller.gain=0.1:3",
+    p = forkcli.run(["tune", str(f), "--free", "controller.gain=0.1:3",
                         "--free", "controller.stages.0.tau=0.3:10", "--constraint", "phase_margin>=35deg",
-                        "--constraint", "gain_margin>=6dB", "--maxiter", "15", "--json", "-o", str(out)],
-                       capture_output=True, text=True, timeout=300)
+                        "--constraint", "gain_margin>=6dB", "--maxiter", "15", "--json", "-o", str(out)], timeout=300)
     assert p.returncode == 0, p.stderr
     res = json.loads(p.stdout)
     assert any("digital" in w for w in res["warnings"])

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -26,6 +24,8 @@ from dualspin.cli import main
 from dualspin.config import design_from_dict, load_example
 from dualspin.errors import ConfigError, ModelError
 from dualspin.hardware import Motor, Sensor
+
+from . import forkcli
 
 FT_LBF = 1.3558179483314004
 
@@ -102,8 +102,7 @@ def test_the_cli_says_one_line_naming_the_key(tmp_path):
 
     f = tmp_path / "bad.toml"
     f.write_text(tomlkit.dumps(_raw(motor={"torque_limit": 1, "rate_limit": 5})), "utf-8")
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), "--duration", "10"],
-                       capture_output=True, text=True, timeout=60)
+    p = forkcli.run(["simulate", str(f), "--duration", "10"], timeout=60)
     assert p.returncode == 2 and p.stdout == ""
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "motor.rate_limit" in lines[0] and "Traceback" not in p.stderr

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,12 +20,14 @@ from dualspin.config import design_from_dict, set_path
 from dualspin.design import BAND_POINTS
 from dualspin.margins import rigid_loop_margins
 
+from . import forkcli
+
 ORIGINAL_CROSSOVER = rigid_loop_margins(load("paper_pointing_no_notch").vehicle.Izz_payload,
                                         load("paper_pointing_no_notch").controller).crossover_rad_s
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True, timeout=300)
+    return forkcli.run(args, timeout=300)
 
 
 def _stage_response(stage, w):

@@ -106,7 +106,7 @@ def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
 @pytest.mark.timing
 @pytest.mark.xdist_group("cli-shared")
 def test_reproduce_command_is_fast(shared_cli):
-    p = shared_cli("reproduce", timeout=60)          # the README's first command: one run for both tests
+    p = shared_cli("reproduce", timeout=60, fresh=True)   # the README's first command: one run for both tests
     elapsed = p.seconds
     assert p.returncode == 0, p.stderr
     assert "134.0" in p.stdout

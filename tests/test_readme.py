@@ -31,7 +31,7 @@ def _timed(cmd):
 def test_readme_command_runs(cmd, shared_cli):
     args = shlex.split(cmd)[1:]
     args = ["{out}/" + a if a.startswith("out/") else a for a in args]
-    p = shared_cli(*args, timeout=120)
+    p = shared_cli(*args, timeout=120, fresh=args == ["reproduce"])    # timed by test_paper: a new interpreter
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip()
 

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from dualspin import analyze, load_example
 
+from . import forkcli
 from .browser import chromium
 
 
@@ -43,8 +42,7 @@ def test_report_is_self_contained(report):
 @pytest.mark.parametrize("args", [["missing.toml"], ["paper_despin", "--locus", "vehicle.bogus"]])
 def test_report_bad_input_is_one_line(tmp_path, args):
     args = [str(tmp_path / a) if a.endswith(".toml") else a for a in args]
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", *args, "-o", str(tmp_path / "r.html")],
-                       capture_output=True, text=True)
+    p = forkcli.run(["report", *args, "-o", str(tmp_path / "r.html")])
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "r.html").exists()
 
@@ -78,8 +76,7 @@ def test_report_of_a_sampled_design_shows_the_z_domain_results(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text(to_toml(raw))
     out = tmp_path / "s.html"
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "report", str(cfg), "-o", str(out)],
-                       capture_output=True, text=True, timeout=300)
+    p = forkcli.run(["report", str(cfg), "-o", str(out)], timeout=300)
     assert p.returncode == 0, p.stderr
     text = out.read_text()
     d = load_example("paper_despin")

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,6 +11,8 @@ from dualspin import ConfigError, analyze, load_example
 from dualspin.config import design_from_dict, set_path
 from dualspin.sampled import AliasingWarning, exact_z_roots, sampled_closed_form
 from dualspin.simulate import SimOptions, simulate
+
+from . import forkcli
 
 
 def _sampled(T, delay=None, base="paper_despin", prewarp=None):
@@ -100,7 +100,7 @@ def test_bad_sampling_input_is_one_line(tmp_path, edit, key):
     raw = raw | {"controller": raw["controller"] | edit}
     f = tmp_path / "s.toml"
     f.write_text(to_toml(raw))
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "analyze", str(f)], capture_output=True, text=True)
+    p = forkcli.run(["analyze", str(f)])
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in p.stderr

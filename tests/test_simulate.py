@@ -13,6 +13,8 @@ from dualspin.config import design_from_dict, set_path
 from dualspin.core.fit import fit_decay
 from dualspin.simulate import SensorModelWarning, SimOptions, simulate
 
+from . import forkcli
+
 MODELS = ["linear", "nonlinear"]
 
 
@@ -134,16 +136,13 @@ def test_decay_fit_recovers_a_known_damped_sinusoid():
     ({"damping": "3 kg"}, "damper.damping"),
 ])
 def test_bad_damper_is_a_one_line_error(tmp_path, damper, key):
-    import subprocess
-    import sys
 
     from dualspin.config import to_toml
     base = {"mass": "5 kg", "position": ["0 m", "1.5 m", "0.8 m"], "axis": [1, 0, 0],
             "stiffness": "9 N/m", "damping": "4 N*s/m"}
     f = tmp_path / "d.toml"
     f.write_text(to_toml(load_example("paper_despin").raw | {"damper": base | damper}))
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", str(f), "--model", "linear"],
-                       capture_output=True, text=True)
+    p = forkcli.run(["simulate", str(f), "--model", "linear"])
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in p.stderr
@@ -152,8 +151,5 @@ def test_bad_damper_is_a_one_line_error(tmp_path, damper, key):
 @pytest.mark.parametrize("args,key", [(["--duration", "-5"], "--duration"), (["--duration", "5 kg"], "--duration"),
                                       (["--rtol", "1e-30"], "--rtol"), (["--nutation-rate", "1 m"], "--nutation-rate")])
 def test_bad_simulate_options_exit_2(args, key):
-    import subprocess
-    import sys
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", *args],
-                       capture_output=True, text=True)
+    p = forkcli.run(["simulate", "paper_despin", *args])
     assert p.returncode == 2 and key in p.stderr and len(p.stderr.strip().splitlines()) == 1

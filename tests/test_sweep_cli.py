@@ -32,6 +32,7 @@ from dualspin import analyze
 from dualspin.cli import main
 from dualspin.config import design_from_dict, load_example, set_path
 
+from . import forkcli
 from .conftest import RPM, SLUG_FT2
 from .test_cli_errors import names_key
 
@@ -184,9 +185,8 @@ def test_sweep_missing_config(tmp_path, monkeypatch):
 def test_sweep_bad_input_subprocess(tmp_path):
     """The same for real: a separate process, its real stderr, the CSV target absent."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin", "--vary", IXZ_BAD,
-                        "--csv", "s.csv", "--plot", "s.png"], capture_output=True, text=True, check=False, cwd=tmp_path,
-                       env=env, timeout=120)
+    p = forkcli.run(["sweep", "paper_despin", "--vary", IXZ_BAD, "--csv", "s.csv", "--plot", "s.png"], cwd=tmp_path,
+                    env=env, timeout=120)
     _assert_bad_input(p.returncode, p.stdout, p.stderr, "vehicle.Ixz_payload")
     _assert_no_files(tmp_path)
 
@@ -276,9 +276,9 @@ def test_montecarlo_missing_config(tmp_path, monkeypatch):
 
 def test_montecarlo_bad_input_subprocess(tmp_path):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "montecarlo", "paper_despin", "--samples", "100",
-                        "--disperse", "vehicle.Izz_payload=normal(-100 slug*ft**2, 1 slug*ft**2)", "--json"],
-                       capture_output=True, text=True, check=False, cwd=tmp_path, env=env, timeout=120)
+    p = forkcli.run(["montecarlo", "paper_despin", "--samples", "100", "--disperse",
+                     "vehicle.Izz_payload=normal(-100 slug*ft**2, 1 slug*ft**2)", "--json"], cwd=tmp_path, env=env,
+                    timeout=120)
     _assert_bad_input(p.returncode, p.stdout, p.stderr, "vehicle.Izz_payload")
 
 
