@@ -1030,8 +1030,19 @@ def main(argv=None) -> int:
             return 143 if isinstance(e, Terminated) else 130
 
 
+_PARSER: list = []
+
+
+def _parser() -> argparse.ArgumentParser:
+    """:func:`build_parser`, built once per process (parsing does not change it; building it takes
+    longer than most error paths)."""
+    if not _PARSER:
+        _PARSER.append(build_parser())
+    return _PARSER[0]
+
+
 def _main(argv=None) -> int:
-    parser = build_parser()
+    parser = _parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -49,7 +49,9 @@ def _gammas(A: np.ndarray, B: np.ndarray, T: float, tau_d: float):
         return E[:n, :n], E[:n, n]
 
     Phi, G = phi_gamma(T)
-    P1, G0 = (Phi, G) if tau_d == 0 else phi_gamma(T - tau_d)      # T - 0 is T: the same exponential
+    if tau_d == 0:        # no computation delay: Gamma1 = 0 (and unused, closed_loop_z has no u[k-1])
+        return Phi, G, np.zeros(n)
+    P1, G0 = phi_gamma(T - tau_d)
     _, Gd = phi_gamma(tau_d)
     return Phi, G0, P1 @ Gd
 
