@@ -160,7 +160,8 @@ def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
     cd = eps * (2 * Cc[0] * sv + Cc[1])
     m = w.shape[0]
     shape = np.broadcast_shapes(w.shape[1:], np.shape(sv))
-    w, c, wd, cd = (np.broadcast_to(x, (m,) + shape) for x in (w, c, wd, cd))
+    full = (m,) + shape
+    w, c, wd, cd = (x if x.shape == full else np.broadcast_to(x, full) for x in (w, c, wd, cd))
     if free is not None:
         free = np.broadcast_to(free, w.shape)
         w, wd = np.where(free, 1.0, w), np.where(free, 0.0, wd)
@@ -168,8 +169,7 @@ def _plant_terms(b: Batch, s, eps, model, passive, exclude=None):
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     with np.errstate(all="ignore"):
         Wv, Wd, v, d = _terms_fast(w, c, wd, cd, model)
-    if not (np.all(np.isfinite(Wv)) and np.all(np.isfinite(Wd)) and np.all(np.isfinite(v))
-            and np.all(np.isfinite(d))):
+    if not (np.isfinite(Wv).all() and np.isfinite(Wd).all() and np.isfinite(v).all() and np.isfinite(d).all()):
         Wv, Wd, v, d = _terms_exact(w, c, wd, cd, model)
     if dual:
         return Dual(Wv, Wd * s.d), Dual(v, d * s.d)
