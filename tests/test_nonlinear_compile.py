@@ -71,3 +71,23 @@ def test_first_nonlinear_simulate_compiles_in_seconds_and_matches_the_cached_run
     for k in KEYS:   # freshly compiled, loaded from the cache, and this process's: the same bits
         assert np.array_equal(cold_arrays[k], warm_arrays[k]), k
         assert np.array_equal(cold_arrays[k], getattr(here, k)), k
+
+
+def test_the_plain_vehicle_leaves_the_optional_parts_out_of_its_specialisation():
+    """Example 1 (no damper, the ideal motor, a continuous sensor) has none of the optional parts that
+    its compiled code would carry; a motor or a sampled sensor brings the hardware terms, at
+    IDEAL's numbers for an ideal motor."""
+    from dualspin.config import design_from_dict
+    from dualspin.core import nonlinear as nl
+    from dualspin.params import one_point
+    from dualspin.simulate import _nonlinear_params
+
+    d = load_example("paper_despin")
+    params = lambda x: _nonlinear_params(x, one_point(x.vehicle, x.controller), True)  # noqa: E731
+    P = params(d)
+    assert (P.hardware, P.payload_dampers, P.rotor_dampers) == (None, None, None)
+    assert (P.torque_limit, P.sensor_bias) == (np.inf, 0.0)          # IDEAL's, as attributes
+    motor = params(design_from_dict(dict(d.raw, motor={"torque_limit": 5.0}), "paper_despin.toml"))
+    assert motor.hardware == nl.IDEAL._replace(torque_limit=5.0) and motor.torque_limit == 5.0
+    sensed = params(design_from_dict(dict(d.raw, sensor={"sample_time": 0.1}), "paper_despin.toml"))
+    assert sensed.hardware == nl.IDEAL

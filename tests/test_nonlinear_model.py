@@ -343,9 +343,8 @@ def test_a_torque_limit_above_the_demand_changes_nothing_to_the_bit():
     P = vehicle([BOTH[0]], 900.0)
     _, Y = _run(P)
     peak = np.max(np.abs(nl.series(Y, P)[:, 3]))
-    for motor in (nl.NO_MOTOR, (1e3 * peak, math.inf, 0.0, 0.0, 1e-3, 0.0)):
-        _, Ym = _run(P._replace(**dict(zip(("torque_limit", "rate_limit", "friction_viscous", "friction_coulomb",
-                                            "coulomb_rate", "motor_time_constant"), motor))))
+    for motor in (nl.NO_MOTOR, (1e3 * peak, math.inf, 0.0, 0.0, 1e-3, 0.0)):     # with the hardware terms compiled in
+        _, Ym = _run(P._replace(hardware=nl.Hardware(*motor, 0.0, 0.0, 0.0)))
         assert np.array_equal(Y, Ym)
     assert vehicle([BOTH[0]], 900.0, motor=nl.NO_MOTOR).layout == P.layout
 
@@ -448,7 +447,8 @@ def test_sensor_noise_quantisation_and_bias():
     assert np.array_equal(S[:, 6], U)
     # the bias alone (continuous): the integral loop holds psi + bias at zero, so psi is shifted by -bias
     Yc, _, ok, _ = nl.integrate(y0, t, P, 1e-10, 1e-13, 0.025, 10**7)
-    Y0, _, ok0, _ = nl.integrate(y0, t, P._replace(sensor_bias=0.0), 1e-10, 1e-13, 0.025, 10**7)
+    unbiased = P._replace(hardware=P.hardware._replace(sensor_bias=0.0))
+    Y0, _, ok0, _ = nl.integrate(y0, t, unbiased, 1e-10, 1e-13, 0.025, 10**7)
     shift = nl.series(Yc, P)[:, 4] - nl.series(Y0, P)[:, 4]
     assert ok and ok0 and abs(shift[0]) == 0 and np.max(np.abs(shift[t > 200.0] + 0.002)) < 0.01 * 0.002
 

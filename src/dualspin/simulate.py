@@ -741,13 +741,18 @@ def damper_array(dampers) -> np.ndarray | None:
 
 
 def hardware_arguments(design: Design) -> dict:
-    """The motor and sensor-bias keyword arguments of :func:`dualspin.core.nonlinear.pack` for
-    ``design`` (empty for ideal parts, so that a run without ``[motor]``/``[sensor]`` is today's)."""
+    """The motor and sensor keyword arguments of :func:`dualspin.core.nonlinear.pack` for ``design``
+    (empty for ideal parts, so that a run without ``[motor]``/``[sensor]`` is today's): the motor,
+    the sensor bias, and ``sampled`` when ``simulate`` samples the sensor in the compiled loop (a
+    sampled sensor under a continuous controller), so that the parameters name the compiled
+    specialisation the run uses (:func:`dualspin.core.nonlinear.is_cached`)."""
     out = {}
     if design.motor is not None and not design.motor.is_ideal:
         out["motor"] = design.motor.core()
     if design.sensor is not None and design.sensor.bias != 0:
         out["sensor_bias"] = design.sensor.bias
+    if design.sensor is not None and design.sensor.sampled and design.controller.sampling is None:
+        out["sampled"] = True
     return out
 
 

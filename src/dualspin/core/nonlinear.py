@@ -64,12 +64,19 @@ right-hand side.
 
 Compiled is only what runs per step: one DOP853 loop, the cached entry point
 :func:`_dop853` (the right-hand side :func:`_rhs_into` linked in) behind
-:func:`integrate`, :func:`integrate_sensed` and :func:`rhs`, compiled in one
-specialisation for every vehicle without a rotor damper (a few seconds on a
-fresh install, then loaded from numba's cache; a vehicle with a rotor damper
-compiles a second one, with those terms, the first time it is simulated), and
+:func:`integrate`, :func:`integrate_sensed` and :func:`rhs`, and
 :func:`_dop853_batch`, which runs :func:`_dop853` itself for N runs over
 numba's prange (:func:`integrate_batch`; compiled the first time it is used).
+Each is compiled for the type of its parameters, in which the optional parts
+of :class:`Params` are None when absent: the rotor dampers, the payload dampers
+and the hardware (the motor's limits and lag, the bearing friction, the sensor
+bias, the acquisition rate loop and the sampled sensor's hold). A part that is
+None is compiled as nothing, so the plain vehicle (no damper, the ideal motor,
+a continuous sensor) compiles the least code (a few seconds on a fresh install,
+then loaded from numba's cache); a vehicle with other parts compiles its own
+specialisation the first time it is simulated, with the same arithmetic, so a
+part at its null values (a sampled sensor of a vehicle without hardware runs
+with :data:`IDEAL`) gives the same numbers to the bit.
 A run's numbers therefore do not depend on the entry, the batch or the
 thread. The code is written to compile fast: scalar loops, no array
 temporaries, no reference counting, few reassigned locals, few helper
@@ -82,16 +89,36 @@ samples) is numpy, with the same BLAS calls per sample.
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
+import sys
 from typing import NamedTuple
 
 import numba
 import numpy as np
+import scipy
 from llvmlite import ir
 from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload, register_jitable
-from scipy.integrate._ivp import dop853_coefficients as _c
+
+
+def _dop853_coefficients():
+    """scipy's DOP853 tableau, the module ``scipy.integrate._ivp.dop853_coefficients``: read from its
+    file (it imports numpy only) unless scipy.integrate is imported already, since importing that
+    package for it would add 0.1-0.3 s to the start of every simulation."""
+    name = "scipy.integrate._ivp.dop853_coefficients"
+    path = os.path.join(os.path.dirname(scipy.__file__), "integrate", "_ivp", "dop853_coefficients.py")
+    if name in sys.modules or not os.path.isfile(path):
+        return importlib.import_module(name)
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_c = _dop853_coefficients()
 
 N_STAGES = _c.N_STAGES
 RK_A = np.ascontiguousarray(_c.A[:N_STAGES, :N_STAGES])
@@ -211,12 +238,47 @@ def state_layout(n_modes: int, n_controller: int, n_dampers=0, rotor_angle: bool
                        ra, mt, 3 + m + nd + int(bool(rotor_angle)))
 
 
+class Hardware(NamedTuple):
+    """The despin chain's parts beyond the ideal loop (SI; :class:`Params` ``hardware``, module docstring).
+
+    Attributes
+    ----------
+    torque_limit, rate_limit : float
+        Motor torque saturation (N m) and slew-rate limit of the lagged torque (N m/s); inf: none.
+    friction_viscous, friction_coulomb, coulomb_rate : float
+        Bearing friction f_v (N m s/rad), f_c (N m) and the smooth Coulomb model's rate w_c (rad/s).
+    motor_time_constant : float
+        Motor lag tau_m (s); 0: none (then ``layout.has_motor_lag`` is False).
+    sensor_bias : float
+        Azimuth sensor bias (rad), added to psi in the loop's input.
+    rate_gain, rate_target : float
+        Acquisition rate loop K_r (N m s/rad) and its payload z rate target (rad/s).
+    """
+
+    torque_limit: float
+    rate_limit: float
+    friction_viscous: float
+    friction_coulomb: float
+    coulomb_rate: float
+    motor_time_constant: float
+    sensor_bias: float
+    rate_gain: float
+    rate_target: float
+
+
+NO_MOTOR = (math.inf, math.inf, 0.0, 0.0, 1e-3, 0.0)    # the ideal motor of :func:`pack`'s ``motor``
+IDEAL = Hardware(*NO_MOTOR, 0.0, 0.0, 0.0)             # an ideal motor, no bias, no rate loop
+
+
 class Params(NamedTuple):
     """Parameters of :func:`rhs` (SI, all float64; numba compiles them as a named tuple).
 
-    The arrays come first (:data:`_ARRAYS`), then the rotor-damper count, the scalars
-    (:data:`_SCALARS`) and the layout: the order in which :func:`_dop853_batch` rebuilds one run's
-    parameters from the stacked batch.
+    The arrays come first (:data:`_ARRAYS`), then the optional parts (None when absent), the
+    scalars (:data:`_SCALARS`) and the layout: the order in which :func:`_dop853_batch` rebuilds one
+    run's parameters from the stacked batch. Each optional part that is None is compiled away
+    (its terms are not in that specialisation of :func:`_dop853`; module docstring). The fields of
+    :class:`Hardware` are also attributes of a Params (``P.torque_limit``, ...: :data:`IDEAL`'s
+    without hardware).
 
     Attributes
     ----------
@@ -231,10 +293,12 @@ class Params(NamedTuple):
     dampers : ndarray (nd, 10)
         One row per damper: body (0 payload, 1 rotor), mass (kg), rest point (3, m, in its body's
         frame), unit axis (3), stiffness (N/m), damping (N s/m) (:data:`DAMPER_COLUMNS`).
-    rotor_dampers : int or None
-        The number of dampers on the rotor; None when there is none: the compiled model then leaves
-        out the rotor-damper terms (a vehicle with a rotor damper compiles its own specialisation,
-        the first time one is simulated).
+    rotor_dampers, payload_dampers : int or None
+        The number of dampers on the rotor and on the payload; None for none.
+    hardware : Hardware or None
+        The motor, the bearing friction, the sensor bias and the rate loop; None for the ideal
+        chain (T_z = T_c, psi_c = psi: :data:`IDEAL`) with a continuous sensor. A sampled sensor
+        (:func:`integrate_sensed`) runs with hardware (:data:`IDEAL` for None, the same numbers).
     Izz_rotor : float
         Rigid rotor spin-axis inertia Izz^R (without the rotor dampers' point masses).
     Dc : float
@@ -245,16 +309,6 @@ class Params(NamedTuple):
         Equivalent linear passive damping rate on the transverse rates (1/s).
     torque_held : float
         External despin torque added to the loop's (a sampled-data controller's held output), N m.
-    torque_limit, rate_limit : float
-        Motor torque saturation (N m) and slew-rate limit of the lagged torque (N m/s); inf: none.
-    friction_viscous, friction_coulomb, coulomb_rate : float
-        Bearing friction f_v (N m s/rad), f_c (N m) and the smooth Coulomb model's rate w_c (rad/s).
-    motor_time_constant : float
-        Motor lag tau_m (s); 0: none (then ``layout.has_motor_lag`` is False).
-    sensor_bias : float
-        Azimuth sensor bias (rad), added to psi in the loop's input.
-    rate_gain, rate_target : float
-        Acquisition rate loop K_r (N m s/rad) and its payload z rate target (rad/s).
     layout : StateLayout
         Where each block of the state sits.
     """
@@ -267,20 +321,13 @@ class Params(NamedTuple):
     Cc: np.ndarray
     dampers: np.ndarray
     rotor_dampers: int | None
+    payload_dampers: int | None
+    hardware: Hardware | None
     Izz_rotor: float
     Dc: float
     controller_on: float
     sigma: float
     torque_held: float
-    torque_limit: float
-    rate_limit: float
-    friction_viscous: float
-    friction_coulomb: float
-    coulomb_rate: float
-    motor_time_constant: float
-    sensor_bias: float
-    rate_gain: float
-    rate_target: float
     layout: StateLayout
 
     # the first damper's numbers, as the single-damper model named them (0 / zeros without one)
@@ -315,15 +362,18 @@ class Params(NamedTuple):
         return self._first(9)
 
 
+for _i, _name in enumerate(Hardware._fields):      # P.torque_limit, ...: the hardware's, else IDEAL's
+    setattr(Params, _name, property(lambda P, i=_i: (IDEAL if P.hardware is None else P.hardware)[i],
+                                    doc=f"``hardware.{_name}`` (:class:`Hardware`; :data:`IDEAL`'s without)."))
+del _i, _name
 _ARRAYS = Params._fields[:7]
-_SCALARS = Params._fields[8:-1]
-NO_MOTOR = (math.inf, math.inf, 0.0, 0.0, 1e-3, 0.0)    # the ideal motor of :func:`pack`'s ``motor``
+_SCALARS = Params._fields[10:-1]
 
 
 def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.0, *,
          damper_mass=0.0, damper_position=(0.0, 0.0, 0.0), damper_axis=(0.0, 0.0, 1.0),
          damper_stiffness=0.0, damper_damping=0.0, dampers=None, motor=None, sensor_bias=0.0,
-         rate_gain=0.0, rate_target=0.0, torque_held=0.0) -> Params:
+         rate_gain=0.0, rate_target=0.0, torque_held=0.0, sampled=False) -> Params:
     """Parameters of :func:`rhs` as a :class:`Params` named tuple (plain floats and arrays, SI).
 
     Parameters
@@ -354,11 +404,15 @@ def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.
         Acquisition rate loop: T_c += -rate_gain (w_z - rate_target) (N m s/rad, rad/s).
     torque_held : float
         An external despin torque added to the loop's (N m).
+    sampled : bool
+        The runs sample the sensor (:func:`integrate_sensed`): ``hardware`` is given even when it is
+        :data:`IDEAL`, so that :func:`is_cached` tells of the specialisation the runs use.
 
     Returns
     -------
     Params
-        With ``layout`` = :func:`state_layout` of these sizes.
+        With ``layout`` = :func:`state_layout` of these sizes, ``hardware`` None when it is
+        :data:`IDEAL` (and not ``sampled``).
 
     Raises
     ------
@@ -393,10 +447,11 @@ def pack(J, Izz_rotor, delta, zeta, omega_f, Ac, Cc, Dc, controller_on, sigma=0.
     if not (math.isfinite(fv) and math.isfinite(fc) and fv >= 0 and fc >= 0 and wc > 0):
         raise ValueError("motor: friction_viscous and friction_coulomb must be >= 0, coulomb_rate > 0")
     n_rotor = int(np.sum(D[:, 0] == ROTOR))
+    hw = Hardware(lim, rate, fv, fc, wc, tau, float(sensor_bias), float(rate_gain), float(rate_target))
     return Params(f(J), delta, f(zeta).reshape(-1), f(omega_f).reshape(-1), f(np.atleast_2d(Ac).reshape(k, k)), Cc,
-                  D, n_rotor or None, float(Izz_rotor), float(Dc), float(controller_on), float(sigma),
-                  float(torque_held), lim, rate, fv, fc, wc, tau, float(sensor_bias), float(rate_gain),
-                  float(rate_target), state_layout(delta.size, k, D.shape[0], n_rotor > 0, tau > 0.0))
+                  D, n_rotor or None, (D.shape[0] - n_rotor) or None, None if hw == IDEAL and not sampled else hw,
+                  float(Izz_rotor), float(Dc), float(controller_on), float(sigma), float(torque_held),
+                  state_layout(delta.size, k, D.shape[0], n_rotor > 0, tau > 0.0))
 
 
 # --- the compiled part ---------------------------------------------------------------------------
@@ -502,12 +557,13 @@ def _azimuth(y, i):
     return math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
-def _rotor_damper(R, j, y, P, M, G, b, ns):
+def _rotor_damper(R, j, y, P, H, r, M, G, b, ns):
     """Rotor damper j's terms (module docstring): m r x (dOmega x r) and m u'' r x n_p into the
     momentum rows (dOmega = (w_x', w_y', w_s')), their z part into the rotor row ns - 1, its own
-    row into M (Fortran order); m r x kappa into G[3j:3j+3]; its right-hand side into b. ``R`` is
-    ``P.rotor_dampers``: compiled as nothing when it is None (no damper on the rotor), so that the
-    model without rotor dampers does not compile these terms."""
+    row into M (Fortran order); m r x kappa into G[3j:3j+3]; its right-hand side into b (H and r
+    unused: the arguments of :func:`_payload_damper`). ``R`` is ``P.rotor_dampers``: compiled as
+    nothing when it is None (no damper on the rotor), so that the model without rotor dampers does
+    not compile these terms."""
     L = P.layout
     D = P.dampers
     w0, w1, w2, ws = y[L.omega], y[L.omega + 1], y[L.omega + 2], y[L.rotor_rate]
@@ -550,14 +606,125 @@ def _rotor_damper(R, j, y, P, M, G, b, ns):
     b[jd] = -D[j, 8] * u - D[j, 9] * ud - dm * (n0 * k0 + n1 * k1 + n2 * k2)
 
 
-def _nothing(R, j, y, P, M, G, b, ns):
+def _payload_damper(R, j, y, P, H, r, M, G, b, ns):
+    """Payload damper j's terms (module docstring): m (r x (w x r) + u' r x n) into H, m (|r|^2 I -
+    r r^T) and m r x n into M (Fortran order), m u' (n x (w x r) + r x (w x n)) into G[3j:3j+3], its
+    right-hand side into b; r is scratch (3). ``R`` is ``P.payload_dampers``: compiled as nothing
+    when it is None."""
+    L = P.layout
+    D = P.dampers
+    w0, w1, w2 = y[L.omega], y[L.omega + 1], y[L.omega + 2]
+    dm, dn = D[j, 1], D[j, 5:8]
+    u, ud, jd = y[L.damper_u + 2 * j], y[L.damper_udot + 2 * j], 3 + L.n_modes + j
+    n0, n1, n2 = dn[0], dn[1], dn[2]
+    r0, r1, r2 = D[j, 2] + u * n0, D[j, 3] + u * n1, D[j, 4] + u * n2
+    a0, a1, a2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0        # w x r
+    c0, c1, c2 = w1 * n2 - w2 * n1, w2 * n0 - w0 * n2, w0 * n1 - w1 * n0        # w x n
+    rn0, rn1, rn2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0     # r x n
+    H[0] += dm * ((r1 * a2 - r2 * a1) + ud * rn0)         # m (r x (w x r) + u' r x n)
+    H[1] += dm * ((r2 * a0 - r0 * a2) + ud * rn1)
+    H[2] += dm * ((r0 * a1 - r1 * a0) + ud * rn2)
+    r[0], r[1], r[2] = r0, r1, r2
+    rsq = _dot(r, r)
+    M[0] += dm * (rsq - r0 * r0)                          # m (|r|^2 I - r r^T)
+    M[ns] += dm * (0.0 - r0 * r1)
+    M[2 * ns] += dm * (0.0 - r0 * r2)
+    M[1] += dm * (0.0 - r1 * r0)
+    M[1 + ns] += dm * (rsq - r1 * r1)
+    M[1 + 2 * ns] += dm * (0.0 - r1 * r2)
+    M[2] += dm * (0.0 - r2 * r0)
+    M[2 + ns] += dm * (0.0 - r2 * r1)
+    M[2 + 2 * ns] += dm * (rsq - r2 * r2)
+    M[ns * jd] = M[jd] = dm * rn0                          # m r x n, both sides
+    M[1 + ns * jd] = M[jd + ns] = dm * rn1
+    M[2 + ns * jd] = M[jd + 2 * ns] = dm * rn2
+    M[jd + ns * jd] = dm
+    s = dm * ud
+    G[3 * j] = s * ((n1 * a2 - n2 * a1) + (r1 * c2 - r2 * c1))   # m u' (n x (w x r) + r x (w x n))
+    G[3 * j + 1] = s * ((n2 * a0 - n0 * a2) + (r2 * c0 - r0 * c2))
+    G[3 * j + 2] = s * ((n0 * a1 - n1 * a0) + (r0 * c1 - r1 * c0))
+    r[0], r[1], r[2] = w1 * a2 - w2 * a1, w2 * a0 - w0 * a2, w0 * a1 - w1 * a0    # w x (w x r)
+    b[jd] = -D[j, 8] * u - D[j, 9] * ud - dm * _dot(dn, r)
+
+
+def _nothing(R, j, y, P, H, r, M, G, b, ns):
     return None
 
 
 @overload(_rotor_damper, jit_options=_KERNEL, strict=False)
-def _rotor_damper_typed(R, j, y, P, M, G, b, ns):
+def _rotor_damper_typed(R, j, y, P, H, r, M, G, b, ns):
     """:func:`_rotor_damper` compiled, or nothing at all when ``R`` is None."""
     return _nothing if isinstance(R, types.NoneType) else _rotor_damper
+
+
+@overload(_payload_damper, jit_options=_KERNEL, strict=False)
+def _payload_damper_typed(R, j, y, P, H, r, M, G, b, ns):
+    """:func:`_payload_damper` compiled, or nothing at all when ``R`` is None."""
+    return _nothing if isinstance(R, types.NoneType) else _payload_damper
+
+
+def _hardware_loop(hw, psi, hold, xc, wr, y, P):
+    """The loop's input psi_c (the held sample, else psi + bias), the torque on the payload T_z
+    (commanded, rate loop, saturation, motor lag, friction) and T_m' (0 without a motor lag)."""
+    L = P.layout
+    psi_c = hold[1] if hold[0] != 0.0 else (psi + hw.sensor_bias if hw.sensor_bias != 0.0 else psi)
+    tl = -P.controller_on * (_dot(P.Cc, xc) + P.Dc * psi_c) + P.torque_held
+    tc = tl - hw.rate_gain * (y[L.omega + 2] - hw.rate_target) if hw.rate_gain != 0.0 else tl
+    lim = hw.torque_limit
+    ts = lim if tc > lim else (-lim if tc < -lim else tc)        # clip, the identity for lim = inf
+    tm = y[L.motor_torque] if L.has_motor_lag else ts
+    fr = hw.friction_viscous != 0.0 or hw.friction_coulomb != 0.0
+    T = tm + (hw.friction_viscous * wr + hw.friction_coulomb * math.tanh(wr / hw.coulomb_rate)) if fr else tm
+    slew = (ts - tm) / hw.motor_time_constant if L.has_motor_lag else 0.0
+    rl = hw.rate_limit            # T_m' = clip((T_s - T_m) / tau_m, +-rate_limit)
+    return psi_c, T, rl if slew > rl else (-rl if slew < -rl else slew)
+
+
+def _ideal_loop(hw, psi, hold, xc, wr, y, P):
+    """The ideal chain (``hw`` None): psi_c = psi, T_z = T_c, no motor lag."""
+    tc = -P.controller_on * (_dot(P.Cc, xc) + P.Dc * psi) + P.torque_held
+    return psi, tc, 0.0
+
+
+def _loop(hw, psi, hold, xc, wr, y, P):
+    """psi_c, T_z and T_m' of the despin loop at state y (:func:`_hardware_loop`); ``hw`` is
+    ``P.hardware``: only the ideal chain is compiled when it is None."""
+    return (_ideal_loop if hw is None else _hardware_loop)(hw, psi, hold, xc, wr, y, P)
+
+
+@overload(_loop, jit_options=_KERNEL, strict=False)
+def _loop_typed(hw, psi, hold, xc, wr, y, P):
+    return _ideal_loop if isinstance(hw, types.NoneType) else _hardware_loop
+
+
+def _hardware_sample(hw, j, every, noise, quantization, y, P, hold, U):
+    """With ``every`` > 0, the sensor at output sample j: at a sample instant (j a multiple of
+    every) sample k = j // every, quantize(psi + bias + noise[k]) (no noise when ``noise`` is
+    empty), goes into the hold; U[j] gets the held value. Returns whether j is a sample instant."""
+    if every <= 0:
+        return False
+    new = j % every == 0
+    if new:
+        x = _azimuth(y, P.layout.quaternion) + hw.sensor_bias
+        xn = x + noise[j // every] if noise.size > 0 else x
+        hold[1] = quantization * np.rint(xn / quantization) if quantization > 0.0 else xn
+    U[j] = hold[1]
+    return new
+
+
+def _no_sample(hw, j, every, noise, quantization, y, P, hold, U):
+    return False
+
+
+def _sample(hw, j, every, noise, quantization, y, P, hold, U):
+    """:func:`_hardware_sample`; compiled as nothing when ``hw`` (``P.hardware``) is None: a run
+    without hardware has a continuous sensor (:func:`_run` gives a sampled one :data:`IDEAL`)."""
+    return (_no_sample if hw is None else _hardware_sample)(hw, j, every, noise, quantization, y, P, hold, U)
+
+
+@overload(_sample, jit_options=_KERNEL, strict=False)
+def _sample_typed(hw, j, every, noise, quantization, y, P, hold, U):
+    return _no_sample if isinstance(hw, types.NoneType) else _hardware_sample
 
 
 def _row(x, i):
@@ -592,15 +759,8 @@ def _rhs_into(t, y, P, dy, W, ipiv):
     xc = y[ic:ic + k]
     # the loop's input, the commanded torque, the motor, the bearing friction (module docstring)
     psi = _azimuth(y, iq)
-    psi_c = hold[1] if hold[0] != 0.0 else (psi + P.sensor_bias if P.sensor_bias != 0.0 else psi)
-    tl = -P.controller_on * (_dot(P.Cc, xc) + P.Dc * psi_c) + P.torque_held
-    tc = tl - P.rate_gain * (w2 - P.rate_target) if P.rate_gain != 0.0 else tl
-    lim = P.torque_limit
-    ts = lim if tc > lim else (-lim if tc < -lim else tc)        # clip, the identity for lim = inf
-    tm = y[L.motor_torque] if L.has_motor_lag else ts
     wr = y[L.rotor_rate] - w2
-    fr = P.friction_viscous != 0.0 or P.friction_coulomb != 0.0
-    T = tm + (P.friction_viscous * wr + P.friction_coulomb * math.tanh(wr / P.coulomb_rate)) if fr else tm
+    psi_c, T, dtm = _loop(P.hardware, psi, hold, xc, wr, y, P)
     # H, the total angular momentum (:func:`momentum_body`) without the rotor dampers
     _matvec(J, y[io:io + 3], H)
     H[2] += P.Izz_rotor * y[L.rotor_rate] + _dot(dl, y[iqd:iqd + m])
@@ -610,40 +770,10 @@ def _rhs_into(t, y, P, dy, W, ipiv):
         for j1 in range(3):
             M[i1 + ns * j1] = J[i1, j1]
     for j in range(nd):
-        if D[j, 0] != PAYLOAD:
-            _rotor_damper(P.rotor_dampers, j, y, P, M, G, b, ns)
-            continue
-        dm, dn = D[j, 1], D[j, 5:8]
-        u, ud, jd = y[L.damper_u + 2 * j], y[L.damper_udot + 2 * j], 3 + m + j
-        n0, n1, n2 = dn[0], dn[1], dn[2]
-        r0, r1, r2 = D[j, 2] + u * n0, D[j, 3] + u * n1, D[j, 4] + u * n2
-        a0, a1, a2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0        # w x r
-        c0, c1, c2 = w1 * n2 - w2 * n1, w2 * n0 - w0 * n2, w0 * n1 - w1 * n0        # w x n
-        rn0, rn1, rn2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0     # r x n
-        H[0] += dm * ((r1 * a2 - r2 * a1) + ud * rn0)         # m (r x (w x r) + u' r x n)
-        H[1] += dm * ((r2 * a0 - r0 * a2) + ud * rn1)
-        H[2] += dm * ((r0 * a1 - r1 * a0) + ud * rn2)
-        r[0], r[1], r[2] = r0, r1, r2
-        rsq = _dot(r, r)
-        M[0] += dm * (rsq - r0 * r0)                          # m (|r|^2 I - r r^T)
-        M[ns] += dm * (0.0 - r0 * r1)
-        M[2 * ns] += dm * (0.0 - r0 * r2)
-        M[1] += dm * (0.0 - r1 * r0)
-        M[1 + ns] += dm * (rsq - r1 * r1)
-        M[1 + 2 * ns] += dm * (0.0 - r1 * r2)
-        M[2] += dm * (0.0 - r2 * r0)
-        M[2 + ns] += dm * (0.0 - r2 * r1)
-        M[2 + 2 * ns] += dm * (rsq - r2 * r2)
-        M[ns * jd] = M[jd] = dm * rn0                          # m r x n, both sides
-        M[1 + ns * jd] = M[jd + ns] = dm * rn1
-        M[2 + ns * jd] = M[jd + 2 * ns] = dm * rn2
-        M[jd + ns * jd] = dm
-        s = dm * ud
-        G[3 * j] = s * ((n1 * a2 - n2 * a1) + (r1 * c2 - r2 * c1))   # m u' (n x (w x r) + r x (w x n))
-        G[3 * j + 1] = s * ((n2 * a0 - n0 * a2) + (r2 * c0 - r0 * c2))
-        G[3 * j + 2] = s * ((n0 * a1 - n1 * a0) + (r0 * c1 - r1 * c0))
-        r[0], r[1], r[2] = w1 * a2 - w2 * a1, w2 * a0 - w0 * a2, w0 * a1 - w1 * a0    # w x (w x r)
-        b[jd] = -D[j, 8] * u - D[j, 9] * ud - dm * _dot(dn, r)
+        if D[j, 0] == PAYLOAD:
+            _payload_damper(P.payload_dampers, j, y, P, H, r, M, G, b, ns)
+        else:
+            _rotor_damper(P.rotor_dampers, j, y, P, H, r, M, G, b, ns)
     b[0] = -(w1 * H[2] - w2 * H[1])              # -(omega x H)
     b[1] = -(w2 * H[0] - w0 * H[2])
     b[2] = -(w0 * H[1] - w1 * H[0])
@@ -692,34 +822,24 @@ def _rhs_into(t, y, P, dy, W, ipiv):
         dy[L.damper_udot + 2 * j4] = b[3 + m + j4]
     if rot:
         dy[L.rotor_angle] = wr
-    if L.has_motor_lag:                          # T_m' = clip((T_s - T_m) / tau_m, +-rate_limit)
-        slew = (ts - y[L.motor_torque]) / P.motor_time_constant
-        dy[L.motor_torque] = P.rate_limit if slew > P.rate_limit else (-P.rate_limit if slew < -P.rate_limit
-                                                                       else slew)
+    if L.has_motor_lag:
+        dy[L.motor_torque] = dtm
     return OK
-
-
-@register_jitable(**_KERNEL)
-def _measure(y, P, k, noise, quantization):
-    """Sample k of the sensor: quantize(psi + bias + noise[k]) (no noise when ``noise`` is empty)."""
-    x = _azimuth(y, P.layout.quaternion) + P.sensor_bias
-    xn = x + noise[k] if noise.size > 0 else x
-    return quantization * np.rint(xn / quantization) if quantization > 0.0 else xn
 
 
 @njit(**_ENTRY)
 def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, every, noise, quantization, cols, Y, U, K, W, ipiv):
     """DOP853 from ``y0`` sampled on ``t_out`` into Y (row j: the states ``cols`` at t_out[j]): the one
     integrator loop, the compiled entry point of :func:`integrate`, :func:`integrate_sensed` and
-    :func:`rhs` (one specialisation), and what :func:`_dop853_batch` runs per run.
+    :func:`rhs` (one specialisation per type of P), and what :func:`_dop853_batch` runs per run.
 
     K holds the stages (the last one at y_new), then y, a spare row, f and the stage's argument; W and
     ipiv are :func:`_rhs_into`'s scratch (the sensor hold in W's last two places). With ``every``
-    > 0 the sensor is sampled at t_out[0], t_out[every], ... (:func:`_measure`, noise[k] for sample
-    k) and held into the loop, and U[j] gets the loop's input at t_out[j]. Returns (samples
-    reached, steps, status, next step); status OK, MAX_STEPS, STEP_TOO_SMALL or the right-hand
-    side's. With one sample it evaluates f = rhs(t_out[0], y0) into K only. Builtins min/max are
-    spelled as the selects they compile to.
+    > 0 (P with hardware) the sensor is sampled at t_out[0], t_out[every], ...
+    (:func:`_hardware_sample`, noise[k] for sample k) and held into the loop, and U[j] gets the
+    loop's input at t_out[j]. Returns (samples reached, steps, status, next step); status OK,
+    MAX_STEPS, STEP_TOO_SMALL or the right-hand side's. With one sample it evaluates f =
+    rhs(t_out[0], y0) into K only. Builtins min/max are spelled as the selects they compile to.
     """
     n = y0.size
     S = N_STAGES
@@ -784,29 +904,37 @@ def _dop853(y0, t_out, P, rtol, atol, h0, max_steps, every, noise, quantization,
                 return j, steps, STEP_TOO_SMALL, h
         for i6 in range(nc):
             Y[j, i6] = y[cols[i6]]
-        sample = every > 0 and j % every == 0
-        if sample:                                           # a new sample: f changes with the input
-            hold[1] = _measure(y, P, j // every, noise, quantization)
-        if j == 0 or sample:
+        sample = _sample(P.hardware, j, every, noise, quantization, y, P, hold, U)
+        if j == 0 or sample:                                 # a new sample: f changes with the input
             st2 = _rhs_into(t, y, P, f, W, ipiv)
             if st2 != OK:
                 return j + 1, steps, st2, h
-        if every > 0:
-            U[j] = hold[1]
     return t_out.size, steps, OK, h
 
 
+def _hardware_row(x, i):
+    """Run i's :class:`Hardware` from row i of the stacked (N, 9) array, or None for None."""
+    return None if x is None else Hardware(*x[i])
+
+
+@overload(_hardware_row, jit_options=_KERNEL, strict=False)
+def _hardware_row_typed(x, i):
+    if isinstance(x, types.NoneType):
+        return lambda x, i: None
+    return lambda x, i: Hardware(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8])
+
+
 @njit(**_BATCH)
-def _dop853_batch(Y0, t_out, J, delta, zeta, omega_f, Ac, Cc, dampers, rotor_dampers, F, layout, rtol, atol, h0,
-                  max_steps, every, noise, quantization, cols, Y, U, K, W, ipiv, out):
-    """N runs over numba's prange: run i's :class:`Params` rebuilt from row i of the stacked arrays
-    and of the scalars F (columns :data:`_SCALARS`), then :func:`_dop853` (the same compiled
-    code as a single run) into row i of the outputs and buffers; out[i] = (samples reached, steps,
-    status)."""
+def _dop853_batch(Y0, t_out, J, delta, zeta, omega_f, Ac, Cc, dampers, rotor_dampers, payload_dampers, hardware, F,
+                  layout, rtol, atol, h0, max_steps, every, noise, quantization, cols, Y, U, K, W, ipiv, out):
+    """N runs over numba's prange: run i's :class:`Params` rebuilt from row i of the stacked arrays,
+    of the optional parts (None: none in any run) and of the scalars F (columns :data:`_SCALARS`),
+    then :func:`_dop853` (the same compiled code as a single run) into row i of the outputs and
+    buffers; out[i] = (samples reached, steps, status)."""
     for i in prange(Y0.shape[0]):
-        P = Params(J[i], delta[i], zeta[i], omega_f[i], Ac[i], Cc[i], dampers[i], _row(rotor_dampers, i), F[i, 0],
-                   F[i, 1], F[i, 2], F[i, 3], F[i, 4], F[i, 5], F[i, 6], F[i, 7], F[i, 8], F[i, 9], F[i, 10],
-                   F[i, 11], F[i, 12], F[i, 13], layout)
+        P = Params(J[i], delta[i], zeta[i], omega_f[i], Ac[i], Cc[i], dampers[i], _row(rotor_dampers, i),
+                   _row(payload_dampers, i), _hardware_row(hardware, i), F[i, 0], F[i, 1], F[i, 2], F[i, 3], F[i, 4],
+                   layout)
         j, steps, status, _ = _dop853(Y0[i], t_out, P, rtol, atol, h0, max_steps, every, noise[i], quantization[i],
                                       cols, Y[i], U[i], K[i], W[i], ipiv[i])
         out[i, 0] = j
@@ -858,6 +986,7 @@ def _run(y0, t_out, P, rtol, atol, h0, max_steps, every=0, noise=None, quantizat
         raise ValueError(f"y0: {y0.size} states, the layout of P has {P.layout.size}")
     Y, U, K, W, ipiv = _buffers(P, y0.size, t_out.size)
     noise = np.zeros(0) if noise is None else _vector(noise)
+    P = _sensed(P, every > 0)
     j, steps, status, h = _dop853(y0, t_out, P, float(rtol), float(atol), float(h0), int(max_steps), int(every),
                                   noise, float(quantization), np.arange(y0.size, dtype=np.int64), Y, U, K, W, ipiv)
     if status in _LINALG:
@@ -879,11 +1008,28 @@ def rhs(t, y, P):
     return K[N_STAGES + 3].copy()
 
 
-def is_cached(P=None, batch: bool = False) -> bool:
+def _sensed(P, sampled: bool):
+    """P as a run that samples the sensor takes it (``sampled``): with hardware, :data:`IDEAL` for None."""
+    return P._replace(hardware=IDEAL) if sampled and P.hardware is None else P
+
+
+def _optional(params) -> tuple:
+    """The batch's optional parts: the rotor and the payload damper counts (int64 arrays) and the
+    hardware rows (N, 9; :data:`IDEAL` for a run without), each None when no run has it."""
+    counts = [[getattr(p, a) for p in params] for a in ("rotor_dampers", "payload_dampers")]
+    rotor, payload = (None if all(c is None for c in cs) else np.array([c or 0 for c in cs], dtype=np.int64)
+                      for cs in counts)
+    hw = None if all(p.hardware is None for p in params) else np.array([p.hardware or IDEAL for p in params],
+                                                                          dtype=np.float64)
+    return rotor, payload, hw
+
+
+def is_cached(P=None, batch: bool = False, sensed: bool = False) -> bool:
     """Whether numba's cache (``NUMBA_CACHE_DIR``, else ``__pycache__`` or the user's cache directory)
     holds the compiled single-run integrator (``batch``: the batch integrator) for this source and,
-    given ``P``, for its specialisation (with or without rotor dampers); if not, the first
-    :func:`integrate` or :func:`rhs` of the process compiles it (a few seconds;
+    given ``P``, for its specialisation (which of the rotor dampers, the payload dampers and the
+    hardware it has; ``sensed``: a run that samples the sensor, :func:`integrate_sensed`); if not,
+    the first :func:`integrate` or :func:`rhs` of the process compiles it (a few seconds;
     :func:`integrate_batch` longer) and caches it. True under NUMBA_DISABLE_JIT, where nothing is
     compiled."""
     cache = getattr(_dop853_batch if batch else _dop853, "_cache", None)
@@ -895,11 +1041,12 @@ def is_cached(P=None, batch: bool = False) -> bool:
         return False
     if P is None:
         return bool(index)
-    if batch:    # the batch's signature: the rotor dampers (argument 9) are None or an int64 array
-        pos, want = 9, numba.typeof(None if P.rotor_dampers is None else np.zeros(1, dtype=np.int64))
+    P = _sensed(P, sensed)
+    if batch:    # the batch's signature: the optional parts are arguments 9-11, None or arrays
+        pos, want = slice(9, 12), tuple(numba.typeof(x) for x in _optional([P]))
     else:
-        pos, want = 2, numba.typeof(P)
-    return any(len(key[0]) > pos and key[0][pos] == want for key in index)
+        pos, want = slice(2, 3), (numba.typeof(P),)
+    return any(tuple(key[0][pos]) == want for key in index)
 
 
 def integrate(y0, t_out, P, rtol, atol, h0, max_steps):
@@ -985,7 +1132,9 @@ def integrate_batch(Y0, t_out, params, rtol, atol, h0, max_steps, every=0, noise
     t_out : array_like (S,)
         Output times, shared by the runs.
     params : sequence of Params
-        One per run, all of one layout (n states).
+        One per run, all of one layout (n states). A part that only some runs have (dampers on a
+        body, hardware) is compiled in for all; the others run it with no effect (a count of 0,
+        :data:`IDEAL`), to the same numbers.
     rtol, atol, h0, max_steps
         As :func:`integrate`, for each run.
     every : int
@@ -1032,11 +1181,10 @@ def integrate_batch(Y0, t_out, params, rtol, atol, h0, max_steps, every=0, noise
     else:
         every, noise, q = _sensor_arguments(t_out.size, every, noise, quantization, runs=N)
     stack = [np.ascontiguousarray(np.stack([getattr(p, a) for p in params]), dtype=np.float64) for a in _ARRAYS]
-    rotor = None if L.has_rotor_angle is False else np.array([p.rotor_dampers for p in params], dtype=np.int64)
     F = np.array([[getattr(p, s) for s in _SCALARS] for p in params], dtype=np.float64)
     Y, U, K, W, ipiv = _buffers(params[0], L.size, t_out.size, runs=N, columns=cols.size)
     out = np.zeros((N, 3), dtype=np.int64)
-    _dop853_batch(Y0, t_out, *stack, rotor, F, L, float(rtol), float(atol), float(h0), int(max_steps), every, noise,
+    _dop853_batch(Y0, t_out, *stack, *_optional([_sensed(p, every > 0) for p in params]), F, L, float(rtol), float(atol), float(h0), int(max_steps), every, noise,
                   q, cols, Y, U, K, W, ipiv, out)
     for i in np.flatnonzero(out[:, 0] < t_out.size):
         Y[i, out[i, 0]:] = np.nan
