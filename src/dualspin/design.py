@@ -55,7 +55,7 @@ from .core.sampled import batch_digital_margins
 from .core.solve import closed_loop_eigenvalues
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
-from .results import evaluate_batch, mode_names
+from .results import evaluate_batch
 from .units import check_range, cli_quantity, parse_quantity, registry, shorten
 
 OBJECTIVES = ("nutation", "flex", "all")
@@ -234,9 +234,11 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         values[k] = np.tile(g, P)
     b = make_batch(design, values, n=P * K, collect_invalid=True)
     bad = ~np.broadcast_to(b.valid, (P * K,))
-    cols, _ = evaluate_batch(b, net_only=True)         # the results table's net columns
-    names = mode_names(cols)
-    zeta = {n: cols[f"{n}.damping_ratio_net_exact"] for n in names}
+    names = _mode_names(design)
+    cols, zeta = {}, {}
+    if not (objective == "band" and names == [f"flex_modes.{band[0]}"]):   # "band", one mode: its band alone
+        cols, _ = evaluate_batch(b, net_only=True)     # the results table's net columns
+        zeta = {n: cols[f"{n}.damping_ratio_net_exact"] for n in names}
     metrics = {}
     if objective == "nutation":
         if "nutation" not in names:
@@ -287,6 +289,12 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     ev = Evaluation(obj, viol, metrics)
     ev.scenarios = grid
     return ev
+
+
+def _mode_names(design: Design) -> list[str]:
+    """The mode prefixes of ``design``'s results table (:func:`~dualspin.results.mode_names`), in order."""
+    v = design.vehicle
+    return (["nutation"] if v.has_nutation else []) + [f"flex_modes.{i}" for i in range(len(v.flex_modes))]
 
 
 def loop_margin_metrics(m) -> dict:
@@ -618,18 +626,29 @@ def _stage_params(family: str, X: np.ndarray) -> dict:
 
 
 def _stage_gain(stype: str, p: dict, w: np.ndarray) -> np.ndarray:
-    """|G_stage(j w)| (P, len(w)) of a population of stages."""
+    """|G_stage(j w)| (P, len(w)) of a population of stages (elementwise, in blocks of
+    :data:`~dualspin.core.margins.BLOCK_SAMPLES` samples: the values of the whole at once)."""
     from .core.controller import horner, stage_coefficients
+    from .core.margins import BLOCK_SAMPLES
 
     num, den = stage_coefficients(stype, {k: np.asarray(v, float)[:, None] for k, v in p.items()})
     s = 1j * np.asarray(w, float)[None, :]
-    return np.abs(horner(num, s) / horner(den, s))
+    P = max(np.shape(c)[0] if np.ndim(c) else 1 for c in num + den)
+    rows = lambda cs, q: [np.broadcast_to(c, (P, 1))[q] if np.ndim(c) else c for c in cs]  # noqa: E731
+    out = np.empty((P, s.shape[1]))
+    step = max(1, BLOCK_SAMPLES // s.shape[1])
+    for r in range(0, P, step):
+        q = slice(r, r + step)
+        out[q] = np.abs(horner(rows(num, q), s) / horner(rows(den, q), s))
+    return out
 
 
-def _added_gain(design: Design, values: dict, w: np.ndarray) -> np.ndarray:
+def _added_gain(design: Design, values: dict, w: np.ndarray, cache: dict | None = None) -> np.ndarray:
     """|G_new(j w) / G(j w)| (P, len(w)): the gain a population of candidates adds to ``design``'s
     controller, from the values of its controller keys (``controller.gain``, ``controller.stages.i.k``;
-    a stage index past the last is an added stage)."""
+    a stage index past the last is an added stage). ``cache`` (a dict, the same ``design`` and ``w``
+    at every call) keeps the original stages' gains between calls."""
+    cache = {} if cache is None else cache
     c = design.controller
     P = max(np.size(v) for v in values.values())
     out = np.ones((P, w.size))
@@ -646,7 +665,9 @@ def _added_gain(design: Design, values: dict, w: np.ndarray) -> np.ndarray:
             if old.type in ("delay", "tf"):
                 continue
             out *= _stage_gain(old.type, {**{k: np.full(P, float(x)) for k, x in old.params.items()}, **new}, w)
-            out /= _stage_gain(old.type, {k: np.array([float(x)]) for k, x in old.params.items()}, w)
+            if i not in cache:
+                cache[i] = _stage_gain(old.type, {k: np.array([float(x)]) for k, x in old.params.items()}, w)
+            out /= cache[i]
         else:
             out *= _stage_gain(_ADDED_TYPE[frozenset(new)], new, w)
     return out
@@ -722,10 +743,11 @@ def design_notch(design: Design, mode: int, band: tuple[float, float], constrain
 
     above = np.append(np.geomspace(w_hi, 1e4 * w_hi, 4096), 1e12 * w_hi)     # dense: a peak cannot hide
     inside = 2 * math.pi * np.geomspace(lo, hi, BAND_POINTS)
+    gains: dict = {}                  # the original stages' gains at ``above`` (:func:`_added_gain`)
 
     def extra(values):
         p = {k.rsplit(".", 1)[1]: values[k] for k in values if k.startswith(key + ".")}
-        out = {"hf_gain": 20 * np.log10(np.max(_added_gain(design, values, above), axis=1))}
+        out = {"hf_gain": 20 * np.log10(np.max(_added_gain(design, values, above, gains), axis=1))}
         if family == "gain":
             out["band_gain"] = 20 * np.log10(np.max(_stage_gain(stype, p, inside), axis=1))
         return out

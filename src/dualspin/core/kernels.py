@@ -60,6 +60,8 @@ EXP_MAX = 709.0
 COUPLED, EQ24 = 0, 1
 BLOCK = 256                 # points per block of the parallel loop (one scratch allocation each)
 COMPILED_MIN_POINTS = 16    # smaller batches run the same functions interpreted (no numba import)
+SERIAL_MAX_POINTS = 2 * BLOCK   # up to two blocks run on one thread: waking the others costs more than
+                                # they save (0.4 ms against 3.5-5.6 ms per 1-point table on a busy machine)
 
 prange = range              # numba.prange in the compiled copies (see _compile)
 
@@ -659,7 +661,15 @@ def _run(name, n, prefer, *args):
         return getattr(_PY, name)(*args)
     f = getattr(_compile(), name)
     with _RUN_LOCK:
-        return f(*args)
+        if n > SERIAL_MAX_POINTS:
+            return f(*args)
+        import numba
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)           # this thread's parallel regions; the same bits on any count
+        try:
+            return f(*args)
+        finally:
+            numba.set_num_threads(threads)
 
 
 # --- packing a batch -----------------------------------------------------------------------------

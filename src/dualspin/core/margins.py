@@ -96,6 +96,7 @@ the classification uses all of them.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -251,12 +252,31 @@ def frequency_grid(w_lo: float, w_hi: float, n: int, delay: float = 0.0, extra=(
     return w[(w >= w_lo) & (w <= w_hi)]
 
 
-def _response(num: list, den: list, delay, Izz, s):
-    """H(s) = num(s)/den(s) exp(-s delay)/(Izz s^2); coefficients scalars or (N, 1) columns."""
+def _response(num: list, den: list, delay, Izz, s, delayed=None):
+    """H(s) = num(s)/den(s) exp(-s delay)/(Izz s^2); coefficients scalars or (N, 1) columns.
+    ``delayed``: whether the delay factor is applied (default: where any ``delay`` is nonzero)."""
     G = horner(num, s) / horner(den, s)
-    if np.any(delay):
+    if np.any(delay) if delayed is None else delayed:
         G = G * np.exp(-s * delay)
     return G / (Izz * s * s)
+
+
+BLOCK_SAMPLES = 1 << 15  # H of a batch on its grid: this many samples at a time (its temporaries stay in cache)
+
+
+def _batch_response(num: list, den: list, delay, Izz, s) -> np.ndarray:
+    """H(s) (N, M) of N loops (coefficients, ``delay`` and ``Izz`` (N,) arrays) at the points ``s``
+    (M,), as ``_response`` of the whole batch at once (every operation elementwise, the delay
+    factor applied to all rows if any row has one: the same values), in blocks of rows."""
+    N, M = Izz.shape[0], s.size
+    out = np.empty((N, M), complex)
+    step = max(1, BLOCK_SAMPLES // max(M, 1))
+    delayed = bool(np.any(delay))
+    for r in range(0, N, step):
+        q = slice(r, r + step)
+        out[q] = _response([c[q, None] for c in num], [c[q, None] for c in den], delay[q, None], Izz[q, None],
+                           s[None, :], delayed)
+    return out
 
 
 def rhp_pole_count(den: np.ndarray, w_lo: float) -> np.ndarray:
@@ -298,7 +318,8 @@ def rhp_pole_count(den: np.ndarray, w_lo: float) -> np.ndarray:
 
 def _sign_changes(y: np.ndarray):
     """(row, column) of every strict sign change between columns j and j + 1 of ``y`` (N, M)."""
-    return np.nonzero(np.sign(y[:, :-1]) * np.sign(y[:, 1:]) < 0)
+    sg = np.sign(y)
+    return np.nonzero(sg[:, :-1] * sg[:, 1:] < 0)
 
 
 @dataclass
@@ -702,15 +723,26 @@ def batch_margins(num: list, den: list, delay, Izz, n: int = 3000, w_range=(1e-4
     mags = mags[(mags > 0) & np.isfinite(mags)]
     if mags.size:
         lo, hi = min(lo, 1e-2 * mags.min()), max(hi, 1e2 * mags.max())
-    w = frequency_grid(lo, hi, int(per_decade * math.log10(hi / lo)), float(T.max()))
-    numc, denc = [Nm[:, k:k + 1] for k in range(Nm.shape[1])], [D[:, k:k + 1] for k in range(D.shape[1])]
-    H = lambda s: _response(numc, denc, T[:, None], Iz[:, None], s[None, :])  # noqa: E731
+    w, jw, arc = _batch_contour(lo, hi, int(per_decade * math.log10(hi / lo)), float(T.max()))
+    numc, denc = list(Nm.T), list(D.T)
+    H = lambda s: _batch_response(numc, denc, T, Iz, s)  # noqa: E731
 
     def H_at(i, v):                      # loops i at frequencies v, elementwise
-        return _response([Nm[i, k] for k in range(Nm.shape[1])], [D[i, k] for k in range(D.shape[1])],
-                         T[i], Iz[i], 1j * np.asarray(v, float))
+        return _response(list(Nm[i].T), list(D[i].T), T[i], Iz[i], 1j * np.asarray(v, float))
 
+    s = _summary(_crossings(w, H(jw), H(arc), rhp_pole_count(D, lo), H_at), valid)
+    return BatchMargins(**{k: s[k] for k in BatchMargins.__dataclass_fields__})
+
+
+@functools.lru_cache(maxsize=8)
+def _batch_contour(lo: float, hi: float, n: int, delay: float):
+    """The batch path's samples of the Nyquist contour: ``w`` (:func:`frequency_grid`), ``j w`` and
+    the quarter semicircle of radius ``lo``, read-only. Kept: the calls of a tuning run mostly ask
+    for the same range (it moves only with corner frequencies beyond 1e-2 or 1e6 rad/s)."""
+    w = frequency_grid(lo, hi, n, delay)
     arc = lo * np.exp(1j * np.linspace(0.0, math.pi / 2, N_ARC))
     arc[-1] = 1j * lo
-    s = _summary(_crossings(w, H(1j * w), H(arc), rhp_pole_count(D, lo), H_at), valid)
-    return BatchMargins(**{k: s[k] for k in BatchMargins.__dataclass_fields__})
+    jw = 1j * w
+    for a in (w, jw, arc):
+        a.setflags(write=False)
+    return w, jw, arc
