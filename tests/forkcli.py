@@ -193,12 +193,19 @@ def _same_start(env: dict, start: dict) -> bool:
 _server: list = []
 
 
-def _get() -> _Server | None:
+def _get(env: dict | None = None) -> _Server | None:
+    """The running server; with ``env`` (this process's environment now) a new one when what a fresh
+    interpreter would read at start-up has changed since the server started (a test that set a
+    variable for the rest of the session)."""
+    if _server and env is not None and not _same_start(env, _server[0].env):
+        _server.pop().close()
     if not _server:
         _server.append(_Server())
-        atexit.register(_server[0].close)
     s = _server[0]
     return s if s.proc.poll() is None else None
+
+
+atexit.register(lambda: _server and _server[0].close())
 
 
 def run(args, *, cwd=None, env=None, input=None, timeout=300, check=False, fresh=False) -> subprocess.CompletedProcess:
@@ -210,7 +217,9 @@ def run(args, *, cwd=None, env=None, input=None, timeout=300, check=False, fresh
     ``DUALSPIN_TEST_FRESH_PROCESS=1`` runs a fresh interpreter instead."""
     args = [str(a) for a in args]
     env_now = dict(os.environ) if env is None else dict(env)
-    server = None if fresh or env_now.get("DUALSPIN_TEST_FRESH_PROCESS") == "1" else _get()
+    server = None
+    if not fresh and env_now.get("DUALSPIN_TEST_FRESH_PROCESS") != "1":
+        server = _get(env_now if env is None else None)
     if server is None or not _same_start(env_now, server.env):
         p = subprocess.run([sys.executable, "-m", "dualspin.cli", *args], capture_output=True, text=True,
                            cwd=cwd, env=env, input=input, timeout=timeout)

@@ -50,3 +50,10 @@ def test_timeout_kills_the_command():
         forkcli.run(["montecarlo", "paper_despin", "--samples", "100000000000", "--closed-form", "--disperse",
                      "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], timeout=1.5)
     assert forkcli.run(["--version"]).returncode == 0        # the server serves the next command
+
+
+def test_start_environment_comparison():
+    base = {"PATH": "/bin", "NUMBA_CACHE_DIR": "/a"}
+    assert forkcli._same_start({**base, "PYTEST_CURRENT_TEST": "x", "PYTHONWARNINGS": "ignore"}, base)
+    assert not forkcli._same_start({**base, "NUMBA_CACHE_DIR": "/b"}, base)
+    assert not forkcli._same_start({"PATH": "/bin"}, base)

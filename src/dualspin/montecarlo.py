@@ -27,6 +27,7 @@ from .params import design_parameters, make_batch, parameter_kind
 from .config import Design
 from .errors import ConfigError
 from .parallel import ordered_map
+from .results import evaluate_batch
 from .sweep import CHUNK, evaluate
 from .units import cli_quantity, shorten
 
@@ -89,6 +90,13 @@ def draw(design: Design, disps: list[Dispersion], seed: int, index: int, n: int,
     :func:`~dualspin.params.make_batch`, the others by ``check(values) -> (valid mask, {key:
     count})`` when given. Non-physical draws are redrawn (all keys of that sample), counted per key
     in ``rejected``."""
+    values, rejected, _ = _draw(design, disps, seed, index, n, check)
+    return values, rejected
+
+
+def _draw(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, check=None):
+    """:func:`draw`, and the :class:`~dualspin.core.charfn.Batch` of the analysis keys' final draws
+    (None when the samples still invalid after the redraws were dropped)."""
     rng = np.random.default_rng([seed, index])
     values = {d.key: d.sample(rng, n) for d in disps}
     analysis = [d.key for d in disps if check is None or d.key in design_keys(design)]
@@ -115,7 +123,8 @@ def draw(design: Design, disps: list[Dispersion], seed: int, index: int, n: int,
             raise ConfigError("the dispersion is mostly non-physical (more than half of the draws "
                               f"still invalid after {MAX_REDRAWS} redraws)", key)
         values = {k: v[valid] for k, v in values.items()}
-    return values, rejected
+        b = None
+    return values, rejected, b
 
 
 def design_keys(design: Design) -> set[str]:
@@ -127,8 +136,9 @@ def design_keys(design: Design) -> set[str]:
 
 
 def _chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, exact: bool):
-    values, rejected = draw(design, disps, seed, index, n)
-    return values, evaluate(design, values, exact), rejected
+    values, rejected, b = _draw(design, disps, seed, index, n)
+    cols = evaluate_batch(b, exact)[0] if b is not None and values else evaluate(design, values, exact)
+    return values, cols, rejected
 
 
 @dataclass
@@ -170,8 +180,8 @@ class Percentiles:
     def __init__(self):
         self.n = 0
         self._raw: list[np.ndarray] | None = []
-        self._pos: dict[int, int] = {}
-        self._neg: dict[int, int] = {}
+        self._pos = _Buckets()
+        self._neg = _Buckets()
         self._zero = 0
 
     def feed(self, v: np.ndarray) -> None:
@@ -187,13 +197,15 @@ class Percentiles:
         self._add(v)
 
     def _add(self, v: np.ndarray) -> None:
-        tiny = np.abs(v) < 1e-300
-        self._zero += int(tiny.sum())
-        for store, part in ((self._pos, v[(v > 0) & ~tiny]), (self._neg, -v[(v < 0) & ~tiny])):
+        """Count the finite values ``v`` into the sketch's buckets."""
+        pos, neg = v[v >= 1e-300], -v[v <= -1e-300]
+        self._zero += v.size - pos.size - neg.size
+        for store, part in ((self._pos, pos), (self._neg, neg)):
             if part.size:
-                keys, counts = np.unique(np.ceil(np.log(part) / _LOG_GAMMA).astype(np.int64), return_counts=True)
-                for k, c in zip(keys.tolist(), counts.tolist()):
-                    store[k] = store.get(k, 0) + c
+                k = np.log(part)
+                k /= _LOG_GAMMA
+                np.ceil(k, out=k)
+                store.add(k.astype(np.int64))
 
     @property
     def method(self) -> str:
@@ -206,15 +218,41 @@ class Percentiles:
         if self._raw is not None:
             return float(np.percentile(np.concatenate(self._raw), q))
         rank = int(round(q / 100 * (self.n - 1)))
-        neg = sorted(self._neg.items(), reverse=True)        # most negative first
-        buckets = [(k, c, -1.0) for k, c in neg] + [(0, self._zero, 0.0)] + \
-                  [(k, c, 1.0) for k, c in sorted(self._pos.items())]
-        seen = 0
-        for k, c, sign in buckets:          # bucket k of a sign holds gamma^(k-1) < |x| <= gamma^k
-            seen += c
-            if seen > rank:
-                return sign * 2 * _GAMMA ** k / (_GAMMA + 1)
-        return float("nan")  # pragma: no cover - the counts add up to n
+        neg, pos = self._neg, self._pos                       # most negative first, then zero, then positive
+        keys = np.concatenate([neg.keys[::-1], [0], pos.keys])
+        counts = np.concatenate([neg.counts[::-1], [self._zero], pos.counts])
+        i = int(np.searchsorted(np.cumsum(counts), rank, side="right"))
+        if i == keys.size:
+            return float("nan")  # pragma: no cover - the counts add up to n
+        sign = -1.0 if i < neg.keys.size else 0.0 if i == neg.keys.size else 1.0
+        return sign * 2 * _GAMMA ** int(keys[i]) / (_GAMMA + 1)   # bucket k holds gamma^(k-1) < |x| <= gamma^k
+
+
+class _Buckets:
+    """The sketch's buckets of one sign: their keys (sorted, distinct) and counts, as arrays."""
+
+    def __init__(self):
+        self.keys = np.zeros(0, np.int64)
+        self.counts = np.zeros(0, np.int64)
+
+    def add(self, k: np.ndarray) -> None:
+        """Count the bucket keys ``k`` (int64, any order)."""
+        lo = int(k.min())
+        span = int(k.max()) - lo + 1
+        if span <= 4 * k.size:
+            c = np.bincount(k - lo, minlength=span)
+            new = np.flatnonzero(c)
+            new_keys, new_counts = new + lo, c[new]
+        else:
+            new_keys, new_counts = np.unique(k, return_counts=True)
+        at = np.searchsorted(self.keys, new_keys)
+        hit = at < self.keys.size
+        hit[hit] = self.keys[at[hit]] == new_keys[hit]
+        self.counts[at[hit]] += new_counts[hit]
+        if not hit.all():
+            miss = ~hit
+            self.keys = np.insert(self.keys, at[miss], new_keys[miss])
+            self.counts = np.insert(self.counts, at[miss], new_counts[miss])
 
 
 EXACT_SAMPLES = 10**6        # percentiles are exact up to this many samples, from a sketch beyond
@@ -231,10 +269,19 @@ class _Worst:
 
     def feed(self, offset: int, net, loop, values: dict) -> None:
         net = np.where(np.isfinite(net), net, np.inf)
-        for i in np.argsort(net, kind="stable")[:N_WORST]:
+        for i in _smallest(net, N_WORST):
             self.rows.append((float(net[i]), offset + int(i), float(loop[i]),
                               {k: float(v[i]) for k, v in values.items()}))
         self.rows = sorted(self.rows, key=lambda r: (r[0], r[1]))[:N_WORST]
+
+
+def _smallest(x: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest values of ``x`` (no NaN), ties by index: as
+    ``numpy.argsort(x, kind="stable")[:k]``, sorting only the candidates at or below the k-th value."""
+    if x.size <= k:
+        return np.argsort(x, kind="stable")
+    cand = np.flatnonzero(x <= np.partition(x, k - 1)[k - 1])
+    return cand[np.argsort(x[cand], kind="stable")[:k]]
 
 
 def _metric_columns(cols: dict, exact: bool) -> list[str]:

@@ -139,6 +139,8 @@ class _Checks:
     def apply(self, checks) -> None:
         """Apply :class:`~dualspin.vehicle.Check` conditions (the models' own definitions)."""
         for c in checks:
+            if np.all(c.ok):
+                continue
             mask = np.broadcast_to(c.ok, self.valid.shape)
             bad = ~mask
             if not np.any(bad):
@@ -168,6 +170,8 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
         shape = (n,)
     N = int(np.prod(shape)) if shape else 1
     g = lambda k, default=0.0: np.broadcast_to(np.asarray(p.get(k, default), float), shape)  # noqa: E731
+    # the checks see a constant parameter as its one value (their masks broadcast over the points)
+    checked = lambda k: np.asarray(p[k], float) if np.size(p[k]) == 1 else g(k)  # noqa: E731
     v = design.vehicle
     nut = v.has_nutation
     _check = _Checks(shape, collect_invalid)
@@ -182,9 +186,12 @@ def make_batch(design: Design, values: dict[str, np.ndarray] | None = None, n: i
     else:
         Ixx = Iyy = Izr = spin = np.full(shape, np.nan)
         Ixz = np.zeros(shape)
-    for i in range(m):
-        _check.apply(mode_checks(f"flex_modes.{i}.", f[i], d2[i], z[i]))
-    _check.apply(vehicle_checks(Izz, nut, Ixx, Iyy, Izr, Ixz, spin, list(d2)))
+    modes = [[checked(f"flex_modes.{i}.{k}") for k in ("frequency", "effective_inertia", "zeta")] for i in range(m)]
+    for i, (fi, d2i, zi) in enumerate(modes):
+        _check.apply(mode_checks(f"flex_modes.{i}.", fi, d2i, zi))
+    rigid = [checked(f"vehicle.{k}") for k in ("Ixx", "Iyy", "Izz_rotor", "Ixz_payload", "spin_rate")] if nut \
+        else [Ixx, Iyy, Izr, Ixz, spin]
+    _check.apply(vehicle_checks(checked("vehicle.Izz_payload"), nut, *rigid, [d2i for _, d2i, _ in modes]))
     passive_keys = [f"passive.{k}" for k in PASSIVE_SOURCES if f"passive.{k}" in p]
     has_passive = bool(passive_keys)
     sigma = np.zeros(shape)

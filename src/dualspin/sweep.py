@@ -53,13 +53,19 @@ class Axis:
         idx = np.asarray(idx)
         if self._values is not None:
             return self._values[idx]
+        if idx.ndim == 0:
+            return self.at(idx[None])[0]
         if self.log:
             a, b = math.log(self.lo), math.log(self.hi)
-            out = np.exp(a + idx * ((b - a) / (self._n - 1)))
+            out = np.multiply(idx, (b - a) / (self._n - 1), dtype=float)
+            out += a
+            np.exp(out, out=out)
         else:
-            out = self.lo + idx * ((self.hi - self.lo) / (self._n - 1))
-        out = np.where(idx == 0, self.lo, out)
-        return np.where(idx == self._n - 1, self.hi, out)
+            out = np.multiply(idx, (self.hi - self.lo) / (self._n - 1), dtype=float)
+            out += self.lo
+        out[idx == 0] = self.lo
+        out[idx == self._n - 1] = self.hi
+        return out
 
     @property
     def values(self) -> np.ndarray:
@@ -119,33 +125,34 @@ class BoundaryFinder:
 
     def feed(self, i0: int, columns: dict) -> None:
         cols = stability_columns(columns)
-        n0 = self.axes[0].n
-        x = self.axes[0].at
         m = len(next(iter(columns.values())))
-        idx = np.arange(i0, i0 + m)
+        joined = self._prev is not None and self._prev[0] == i0 - 1
         for c in cols:
             y = np.asarray(columns[c], float)
-            if self._prev is not None and self._prev[0] == i0 - 1:
-                y_all, idx_all = np.concatenate([[self._prev[1][c]], y]), np.concatenate([[i0 - 1], idx])
-            else:
-                y_all, idx_all = y, idx
-            a, b = y_all[:-1], y_all[1:]
-            ia = idx_all[:-1]
-            same_run = (ia % n0) != n0 - 1
-            cross = same_run & np.isfinite(a) & np.isfinite(b) & (np.sign(a) * np.sign(b) < 0)
-            for k in np.nonzero(cross)[0]:
-                j = ia[k] % n0
-                x0, x1 = float(x(j)), float(x(j + 1))
-                xc = x0 + (x1 - x0) * a[k] / (a[k] - b[k])
-                at = {}
-                rest = ia[k] // n0
-                for ax in self.axes[1:]:
-                    at[ax.key] = float(ax.at(rest % ax.n))
-                    rest //= ax.n
-                self.found.append({"key": self.axes[0].key, "result": c, "crossing": float(xc),
-                                   "direction": "stabilizing" if b[k] > a[k] else "destabilizing",
-                                   "at": at})
+            if joined:
+                self._cross(c, i0 - 1, np.float64(self._prev[1][c]), y[0])
+            pos, neg = y > 0, y < 0
+            for k in np.flatnonzero((pos[:-1] & neg[1:]) | (neg[:-1] & pos[1:])):
+                self._cross(c, i0 + k, y[k], y[k + 1])
         self._prev = (i0 + m - 1, {c: float(np.asarray(columns[c], float)[-1]) for c in cols})
+
+    def _cross(self, c: str, i, a, b) -> None:
+        """Record the zero crossing of column ``c`` between flat indices ``i`` and ``i + 1`` (values
+        ``a``, ``b`` of opposite signs) when both are finite and in the same run along axis 0."""
+        n0 = self.axes[0].n
+        if i % n0 == n0 - 1 or not (np.isfinite(a) and np.isfinite(b) and np.sign(a) * np.sign(b) < 0):
+            return
+        x = self.axes[0].at
+        j = i % n0
+        x0, x1 = float(x(j)), float(x(j + 1))
+        xc = x0 + (x1 - x0) * a / (a - b)
+        at = {}
+        rest = i // n0
+        for ax in self.axes[1:]:
+            at[ax.key] = float(ax.at(rest % ax.n))
+            rest //= ax.n
+        self.found.append({"key": self.axes[0].key, "result": c, "crossing": float(xc),
+                           "direction": "stabilizing" if b > a else "destabilizing", "at": at})
 
 
 def grid_values(axes: list[Axis], i0: int, i1: int) -> dict[str, np.ndarray]:
@@ -206,16 +213,30 @@ class Summary:
         for k, v in columns.items():
             v = np.asarray(v)
             if k.endswith(".stable"):
-                self.unstable[k[: -len(".stable")]] = self.unstable.get(k[: -len(".stable")], 0) + int((~v.astype(bool)).sum())
-            elif v.dtype.kind == "f":
-                fin = v[np.isfinite(v)]
-                if fin.size:
-                    self.lo[k] = min(self.lo.get(k, math.inf), float(fin.min()))
-                    self.hi[k] = max(self.hi.get(k, -math.inf), float(fin.max()))
+                mode = k[: -len(".stable")]
+                self.unstable[mode] = self.unstable.get(mode, 0) + v.size - int(np.count_nonzero(v))
+            elif v.dtype.kind == "f" and v.size:
+                lo, hi = _finite_range(v)
+                if lo is not None:
+                    self.lo[k] = min(self.lo.get(k, math.inf), lo)
+                    self.hi[k] = max(self.hi.get(k, -math.inf), hi)
 
     def to_dict(self) -> dict:
         return {"points": self.n, "unstable_points": self.unstable,
                 "ranges": {k: [self.lo[k], self.hi[k]] for k in self.lo}}
+
+
+def _finite_range(v: np.ndarray) -> tuple:
+    """(min, max) of the finite values of the 1-d float array ``v`` as floats, (None, None) without
+    any: by the plain reductions when every value is finite (min and max then finite, the array
+    contiguous or constant)."""
+    lo, hi = v.min(), v.max()
+    if not (math.isfinite(lo) and math.isfinite(hi) and (v.flags.c_contiguous or v.strides == (0,))):
+        fin = v[np.isfinite(v)]
+        if not fin.size:
+            return None, None
+        lo, hi = fin.min(), fin.max()
+    return float(lo), float(hi)
 
 
 @dataclass
