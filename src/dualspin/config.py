@@ -285,11 +285,7 @@ def hardware_from_dict(d: dict, controller: Controller | None = None) -> tuple:
     """
     motor = sensor = acq = None
     if "motor" in d:
-        q = _quantities(_table(d["motor"], "motor"), MOTOR_KEYS, "motor")
-        try:
-            motor = Motor(**q)
-        except DualSpinError as e:
-            raise _with_input(e, d) from None
+        motor = _part(Motor, d, "motor", MOTOR_KEYS)
     if "sensor" in d:
         t = _table(d["sensor"], "sensor")
         _check_keys(t, SENSOR_KEYS, "sensor")
@@ -306,12 +302,18 @@ def hardware_from_dict(d: dict, controller: Controller | None = None) -> tuple:
         except DualSpinError as e:
             raise _with_input(e, d) from None
     if "acquisition" in d:
-        q = _quantities(_table(d["acquisition"], "acquisition"), ACQUISITION_KEYS, "acquisition")
-        try:
-            acq = Acquisition(**q)
-        except DualSpinError as e:
-            raise _with_input(e, d) from None
+        acq = _part(Acquisition, d, "acquisition", ACQUISITION_KEYS)
     return motor, sensor, acq
+
+
+def _part(cls, d: dict, name: str, keys: dict):
+    """``cls`` built from the quantities of table ``name`` of ``d`` (its keys ``keys``), an error
+    naming the key as :func:`_with_input` words it."""
+    q = _quantities(_table(d[name], name), keys, name)
+    try:
+        return cls(**q)
+    except DualSpinError as e:
+        raise _with_input(e, d) from None
 
 
 def read_toml(path) -> dict:

@@ -52,7 +52,7 @@ from scipy.optimize import differential_evolution, minimize
 from .config import Design, design_from_dict, get_path, set_path
 from .core.margins import batch_margins
 from .core.sampled import batch_digital_margins
-from .core.solve import closed_loop_eigenvalues
+from .core.solve import closed_loop_eigenvalues, mode_names
 from .errors import ConfigError
 from .params import design_parameters, make_batch, parameter_kind
 from .results import evaluate_batch
@@ -234,7 +234,7 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
         values[k] = np.tile(g, P)
     b = make_batch(design, values, n=P * K, collect_invalid=True)
     bad = ~np.broadcast_to(b.valid, (P * K,))
-    names = _mode_names(design)
+    names = mode_names(b.plant)
     cols, zeta = {}, {}
     if not (objective == "band" and names == [f"flex_modes.{band[0]}"]):   # "band", one mode: its band alone
         cols, _ = evaluate_batch(b, net_only=True)     # the results table's net columns
@@ -289,12 +289,6 @@ def evaluate(design: Design, free: list[Free], X: np.ndarray, objective: str,
     ev = Evaluation(obj, viol, metrics)
     ev.scenarios = grid
     return ev
-
-
-def _mode_names(design: Design) -> list[str]:
-    """The mode prefixes of ``design``'s results table (:func:`~dualspin.results.mode_names`), in order."""
-    v = design.vehicle
-    return (["nutation"] if v.has_nutation else []) + [f"flex_modes.{i}" for i in range(len(v.flex_modes))]
 
 
 def loop_margin_metrics(m) -> dict:

@@ -253,7 +253,7 @@ def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False, derivat
     T = b.delay
     if not derivative:
         W, S = _plant_terms(b, sv, eps, model, passive)
-        N, D = _horner_value(b.num, sv), _horner_value(b.den, sv)
+        N, D = horner(b.num, sv), horner(b.den, sv)
         if np.any(T):
             N = N * np.exp(-sv * T)
         return (sv * b.plant.Izz) * sv * D * S + N * W
@@ -269,14 +269,6 @@ def characteristic(b: Batch, s, eps=1.0, model="coupled", passive=False, derivat
     av, ad = av * Dv, ad * Dv + av * Dd                         # Izz s^2 D_G
     av, ad = av * S.v, ad * S.v + av * S.d                      # Izz s^2 D_G S
     return Dual(av + Nv * W.v, ad + (Nd * W.v + Nv * W.d))      # + N_G e^{-sT} W
-
-
-def _horner_value(coefs, sv):
-    """:func:`~dualspin.core.controller.horner` at the plain ``sv``."""
-    p = coefs[0] + 0 * sv
-    for c in coefs[1:]:
-        p = p * sv + c
-    return p
 
 
 def _horner_dual(coefs, sv, sd):

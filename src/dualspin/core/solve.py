@@ -89,6 +89,12 @@ def use_kernels(kernel: bool | None = None) -> bool:
     return kernels.enabled() if kernel is None else bool(kernel)
 
 
+def mode_names(p) -> list[str]:
+    """The modes of the plant ``p`` in the order of :func:`closed_forms` (and of every results table):
+    ``nutation`` on a dual-spin vehicle, then ``flex_modes.0``, ``flex_modes.1``, ..."""
+    return (["nutation"] if p.nutation else []) + [f"flex_modes.{i}" for i in range(len(p.delta2))]
+
+
 def closed_forms(b: Batch, kernel: bool | None = None) -> list[ModeArrays]:
     """Eqs. (12)-(25) for nutation (if any) and each flexible mode, vectorised over the batch: one
     fused loop over the points per mode (:func:`dualspin.core.kernels.closed_form_mode`), or with
@@ -98,9 +104,8 @@ def closed_forms(b: Batch, kernel: bool | None = None) -> list[ModeArrays]:
         return _closed_forms_numpy(b)
     p = b.plant
     pk = kernels.pack(b)
-    names = (["nutation"] if p.nutation else []) + [f"flex_modes.{i}" for i in range(len(p.delta2))]
     modes = []
-    for k, name in enumerate(names):
+    for k, name in enumerate(mode_names(p)):
         o = kernels.closed_form_mode(pk, k)
         zeta = np.zeros(b.n) if name == "nutation" else np.broadcast_to(p.zeta[k - p.nutation], (b.n,))
         # no damper: tau_sink inf (only ever read through arithmetic: a read-only view), q nan (a column)
