@@ -18,8 +18,13 @@ $(BIN)/python:
 install: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
 
-install-test: $(BIN)/python
+# The test extras are installed again only when pyproject.toml changes (the install is editable: the
+# sources are read in place): pip's check of an installed venv alone took 5 s of every `make test`.
+$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
+	touch $@
+
+install-test: $(VENV)/.installed-test
 
 install-docs: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[docs]'

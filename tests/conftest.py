@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 
 # The compiled kernels run on OpenMP threads (numba's "omp" layer), which by default spin while they
 # wait. The suite runs several processes at once (xdist workers and the ``dualspin`` processes they
@@ -11,6 +12,10 @@ import os
 # (two notch designs side by side took 13 s each instead of 4 s). Waiting threads sleep instead; set
 # before anything loads OpenMP, and inherited by the workers and every subprocess. Results are the same.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# BLAS on one thread, as ``dualspin`` sets it for its own process (src/dualspin/cli.py): the tests that
+# call the library in the worker processes run as the command does (a second BLAS thread took
+# z_roots' 10 x 10 solves from 12 us to 3 ms each on this busy machine). Set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 
@@ -82,6 +87,33 @@ def shared_cli(tmp_path_factory):
     return run
 
 
+_PROGRESS_LINE = re.compile(r"(?m)^[^\n:]+: +[\d.]+ % \(\d+/\d+, [\d.]+ s\)\n")
+
+
+def without_progress(stderr: str) -> str:
+    """``stderr`` without its progress lines (``NAME: 12.5 % (k/n, 1.2 s)``, written to a pipe after
+    1 s of a long run: how many there are depends on the machine's load, the rest does not)."""
+    return _PROGRESS_LINE.sub("", stderr)
+
+
+_PEAK_PARENT = ("import json, resource, subprocess, sys; p = subprocess.run(json.loads(sys.argv[1]), "
+                "capture_output=True, text=True); print(json.dumps([p.returncode, p.stdout, p.stderr, "
+                "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss]))")
+
+
+def run_with_peak(*argv, timeout: float = 600):
+    """``dualspin ARGV`` in a fresh interpreter under a small parent of its own, whose RUSAGE_CHILDREN
+    is the command's alone: (return code, stdout, stderr, peak RSS in kB)."""
+    import json
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "dualspin.cli", *map(str, argv)]
+    r = subprocess.run([sys.executable, "-c", _PEAK_PARENT, json.dumps(cmd)], capture_output=True, text=True,
+                       timeout=timeout, check=True)
+    return tuple(json.loads(r.stdout))
+
+
 def example1_vehicle(**kw) -> DualSpinVehicle:
     """The paper's example-1 vehicle in SI, built by hand (not from the TOML)."""
     p = dict(Ixx=1000 * SLUG_FT2, Iyy=1000 * SLUG_FT2, Izz_payload=100 * SLUG_FT2,
@@ -112,12 +144,15 @@ def pointing_vehicle(zeta=0.0, frequency=15.547, delta2=4.55) -> DualSpinVehicle
 #   tests, a simulation, a Sphinx build) are computed once; a test marked ``slow`` is a unit of its
 #   own, so that it runs beside its module's other tests. The units are sent longest first: by the
 #   durations of the last runs (``.pytest_cache``, written at the end of each run), else ``slow``
-#   before the rest and bigger modules before smaller ones.
-# * ``timing``: a test that measures wall time or memory (``time.perf_counter``, VmHWM), or that passes
-#   only if a run is quick (its stderr is one line only if no progress line comes after 1 s), runs
-#   alone. Every other test holds a shared lock while it runs (setup, call and teardown), a timing
-#   test the exclusive one (behind a turnstile, so that it is not starved), so nothing of this run
-#   runs beside it and its figure means what it meant in a serial run.
+#   before the rest and bigger modules before smaller ones; the units with a ``timing`` test last
+#   (it waits for the other worker's running test: at the end of the run, a short one).
+# * ``timing``: a test whose check depends on the machine's load runs alone: a wall-time bound near
+#   the run's own time (``reproduce`` under 5 s), a signal sent a fixed time into a run. A check made
+#   load-free is not marked: peak memory read after a given CPU time of the command (not after so many
+#   seconds), a bound many times the run's time, a CPU-time bound, stderr read without its progress
+#   lines (``without_progress``). Every other test holds a shared lock while it runs (setup, call
+#   and teardown), a timing test the exclusive one (behind a turnstile, so that it is not starved),
+#   so nothing of this run runs beside it and its figure means what it meant in a serial run.
 # * The numba cache is filled before the workers start (``_warm_numba_cache``).
 # * A test of the command line runs ``dualspin ARGV`` as a process of its own forked from a
 #   pre-imported interpreter (:mod:`tests.forkcli`, one per worker): a fresh interpreter where the
@@ -224,16 +259,19 @@ def pytest_collection_modifyitems(session, config, items):
     for item in items:
         if _group(item) is None and item.get_closest_marker("slow") is None:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
-    # longest units first; the order within a unit is kept (its module fixtures stay contiguous)
+    # longest units first, those with a timing test last (it waits for the other worker's test to end:
+    # at the end that is a short one); the order within a unit is kept (its module fixtures stay contiguous)
     known = wi.get("dualspin_durations") or {}
-    cost, first = {}, {}
+    cost, first, timed = {}, {}, set()
     for i, item in enumerate(items):
         unit = _group(item) or item.nodeid
         guess = _SLOW_GUESS_S if item.get_closest_marker("slow") else _TEST_GUESS_S
         cost[unit] = cost.get(unit, 0.0) + float(known.get(item.nodeid, guess))
         first.setdefault(unit, i)
-    order = {id(item): (-cost[_group(item) or item.nodeid], first[_group(item) or item.nodeid], i)
-             for i, item in enumerate(items)}
+        if item.get_closest_marker("timing"):
+            timed.add(unit)
+    order = {id(item): (unit in timed, -cost[unit], first[unit], i)
+             for i, item in enumerate(items) for unit in [_group(item) or item.nodeid]}
     items.sort(key=lambda item: order[id(item)])
 
 

@@ -10,11 +10,13 @@ started with the same environment, that has imported :mod:`dualspin.cli` and the
 commands import (:data:`PRELOAD`) and then forks a child per command. The child is a process of its
 own, as ``python -m dualspin.cli`` would be: its own stdin, stdout and stderr (files), working
 folder, argv, signal dispositions, exit status (a signal's as a negative status), atexit handlers,
-and nothing it does reaches the server or the next command. It differs from a fresh interpreter in
-one way only: the modules above are already imported (the same modules a fresh process imports,
-with the same environment). Nothing of the numba cache is loaded in the server (it starts no
-thread; a parallel kernel's thread pool is not fork-safe), so each child loads what it uses, as a
-fresh process does.
+and nothing it does reaches the server or the next command. It differs from a fresh interpreter
+only in what is done before the fork: the modules above are imported (the same modules a fresh
+process imports, with the same environment), and numba's compiler is set up (a trivial function compiled: LLVM, the
+typing and target registries, 0.4 s of a child's first compiled call). Nothing of the numba cache
+is loaded in the server and no parallel function runs there (that starts the kernels' thread pool,
+which is not fork-safe: a forked child then hangs in its first parallel region), so each child
+loads the kernels it uses from the cache, as a fresh process does.
 
 What needs a fresh interpreter starts one (``subprocess``) and does not use this: start-up time and
 imports (``tests/test_startup.py``), signals sent to a running command, peak memory, a first
@@ -56,6 +58,8 @@ for name in json.loads(sys.argv[1]):
     except Exception:
         pass
 from dualspin.cli import main
+import numba
+numba.njit(lambda x: x + 1)(1)     # numba's compiler set up (LLVM, typing, registries): no cache, no thread
 import warnings
 base_env, base_filters = dict(os.environ), list(warnings.filters)
 ctl_in, ctl_out = sys.stdin.buffer, sys.stdout.buffer

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import math
-import resource
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,7 +12,7 @@ from dualspin.core.solve import CONTINUATION, NEWTON, closed_forms, exact_roots
 from dualspin.params import make_batch
 from dualspin.config import design_from_dict, set_path
 
-from .conftest import SLUG_FT2
+from .conftest import SLUG_FT2, run_with_peak
 
 
 def _design_at(d, values: dict, i: int):
@@ -125,17 +122,19 @@ def test_non_physical_points_are_reported_by_key():
     assert b.valid.tolist() == [False, True] and b.invalid == {"vehicle.Ixx": 1}
 
 
-@pytest.mark.slow
-def test_1e8_point_closed_form_sweep_stays_within_2_GB():
-    p = subprocess.run([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin",
-                        "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
-                        "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:10000"],
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
-    assert "100000000 points" in p.stdout
-    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    assert peak_kb < 2 * 1024 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
-    assert math.isfinite(float(p.stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))
+def test_closed_form_summary_sweep_streams_in_bounded_memory():
+    """A summary-only sweep of 10^7 points (no output file) peaks under 512 MB (about 230 MB): kept
+    whole, its 23 float columns alone would take 1.8 GB. The 10^8-point sweep's summary and its 1 GB
+    bound are checked on the same pipeline with the Parquet writer added
+    (``test_parquet_output.test_1e8_point_closed_form_sweep_to_parquet_stays_within_1_GB``, one run
+    for both)."""
+    rc, stdout, stderr, peak_kb = run_with_peak("sweep", "paper_despin",
+                                                "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
+                                                "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:1000")
+    assert rc == 0, stderr
+    assert "10000000 points" in stdout
+    assert peak_kb < 512 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
+    assert math.isfinite(float(stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))
 
 
 def test_strong_coupling_roots_match_per_point_continuation():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import time
 import tomllib
 
@@ -15,6 +14,7 @@ from dualspin.design import parse_constraint, parse_free, stable_bands
 from dualspin.margins import rigid_loop_margins
 
 from . import forkcli
+from .conftest import without_progress
 
 
 def _cli(*args, timeout=300, fresh=False):
@@ -54,10 +54,9 @@ def test_tune_keeps_the_default_crossover_limit(detuned, tmp_path):
     assert a["loop"]["phase_margin_deg"] >= 30.0
 
 
-@pytest.mark.timing
 def test_tune_beats_the_paper_under_a_phase_margin_constraint(detuned, tmp_path):
     out = tmp_path / "tuned.toml"
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()           # the bound, 60 s, is 10 times the run's: it holds beside the other worker
     p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--free", "controller.stages.0.tau=0.3:10",
              "--objective", "nutation", "--constraint", "phase_margin>=30deg", "--constraint", "crossover<=1.2rad/s",
              "-o", str(out), fresh=True)
@@ -113,7 +112,6 @@ def test_tune_bad_input_is_one_line(detuned, args, key):
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in p.stderr
 
 
-@pytest.mark.timing     # its one stderr line holds only if the tune ends before the progress display (1 s)
 def test_infeasible_constraints_report_the_best_found(detuned, tmp_path):
     out = tmp_path / "never.toml"
     p = _cli("tune", str(detuned), "--free", "controller.gain=0.1:3", "--constraint", "phase_margin>=85deg",
@@ -121,7 +119,7 @@ def test_infeasible_constraints_report_the_best_found(detuned, tmp_path):
     assert p.returncode == 2
     assert "after" in p.stdout                             # the best found is printed
     # the one error line, after any progress lines (shown when the search is slow, e.g. under load)
-    err = [ln for ln in p.stderr.strip().splitlines() if not re.match(r"tune \(.*\): +[\d.]+ % \(", ln)]
+    err = without_progress(p.stderr).strip().splitlines()
     assert len(err) == 1 and ("phase_margin" in err[0] or "crossover" in err[0]), p.stderr
     assert not out.exists()
 

@@ -1,5 +1,6 @@
 """The suite's fork server (``tests/forkcli.py``) runs a command as a fresh interpreter would: the same
-exit status, stdout, stderr and files, in the folder asked for."""
+exit status, stdout, stderr and files, in the folder asked for, the compiled kernels and integrator
+included (loaded in the child: the server has set up numba's compiler but started no thread)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import re
 import pytest
 
 from . import forkcli
+from .conftest import without_progress
 
 CASES = [
     ["analyze", "paper_despin", "--json"],
@@ -16,6 +18,9 @@ CASES = [
     ["analyze", "nope.toml"],                                   # exit 2, one line on stderr
     ["simulate", "paper_despin", "--duration", "abc"],          # exit 2 naming the option
     ["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:5", "--exact", "--csv", "s.csv"],
+    ["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:300",  # the compiled kernels on
+     "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:300", "--exact"],  # every thread
+    ["simulate", "paper_despin", "--model", "nonlinear", "--duration", "50", "--json"],  # compiled integrator
     ["tune"],                                                   # argparse's usage error, exit 2
     ["--version"],
 ]
@@ -30,7 +35,8 @@ def test_forked_run_is_the_fresh_run(argv, tmp_path):
         p = forkcli.run(argv, cwd=cwd, fresh=fresh, timeout=120)
         files = {f.name: f.read_bytes() for f in cwd.iterdir()}
         out = re.sub(r", [\d.]+ s\n", "\n", p.stdout, count=1)          # the header's elapsed time
-        runs.append((p.returncode, out, p.stderr, files))
+        out = re.sub(r'"wall_time_s": [\d.e+-]+', "", out)                # simulate's
+        runs.append((p.returncode, out, without_progress(p.stderr), files))
     assert runs[0] == runs[1]
 
 

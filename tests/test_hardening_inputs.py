@@ -261,59 +261,86 @@ def test_empty_csv_path(tmp_path, capsys, argv, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def _peak_rss_while_running(argv, cwd, seconds):
-    """Run ``dualspin argv`` for ``seconds`` (or until it ends), then SIGTERM it; returns
+def _peak_rss_while_running(argv, cwd, cpu_seconds):
+    """Run ``dualspin argv`` until it has used ``cpu_seconds`` of CPU (user and system, all its
+    threads: the same work on a busy machine as on an idle one) or ends, then SIGTERM it; returns
     (peak resident set size in bytes from the kernel's VmHWM, return code, stderr)."""
+    return _peaks_while_running([argv], cwd, cpu_seconds)[0]
+
+
+def _peaks_while_running(argvs, cwd, cpu_seconds):
+    """:func:`_peak_rss_while_running` of several commands at once, side by side: a list of
+    (peak, return code, stderr), one per command."""
     import signal
     import time
-    p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", *argv], cwd=cwd, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    peak = 0
+    tick = os.sysconf("SC_CLK_TCK")
+    procs = [subprocess.Popen([sys.executable, "-m", "dualspin.cli", *argv], cwd=cwd, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for argv in argvs]
+    peaks = [0] * len(procs)
+    sent = [False] * len(procs)                   # one SIGTERM each: a second one would end the clean-up
     try:
         t0 = time.monotonic()
-        while p.poll() is None and time.monotonic() - t0 < seconds:
-            with open(f"/proc/{p.pid}/status") as f:
-                for line in f:
-                    if line.startswith("VmHWM:"):
-                        peak = max(peak, int(line.split()[1]) * 1024)
+        while time.monotonic() - t0 < 600:
+            running = 0
+            for i, p in enumerate(procs):
+                if p.poll() is not None or sent[i]:
+                    continue
+                try:
+                    with open(f"/proc/{p.pid}/status") as f:
+                        for line in f:
+                            if line.startswith("VmHWM:"):
+                                peaks[i] = max(peaks[i], int(line.split()[1]) * 1024)
+                    with open(f"/proc/{p.pid}/stat") as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                except FileNotFoundError:         # ended (and reaped) between the poll and the read
+                    continue
+                if (int(fields[11]) + int(fields[12])) / tick < cpu_seconds:     # utime + stime
+                    running += 1
+                else:
+                    p.send_signal(signal.SIGTERM)
+                    sent[i] = True
+            if not running:
+                break
             time.sleep(0.2)
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=60)
+        for i, p in enumerate(procs):
+            if p.poll() is None and not sent[i]:
+                p.send_signal(signal.SIGTERM)
+        errs = [p.communicate(timeout=60)[1] for p in procs]
     finally:
-        if p.poll() is None:
-            p.kill()
-    return peak, p.returncode, err
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    return [(peak, p.returncode, err) for peak, p, err in zip(peaks, procs, errs)]
 
 
 GB = 1 << 30
 
 
 @pytest.mark.slow
-@pytest.mark.timing
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
     """A 10^9-point axis is generated chunk by chunk (it used to be built whole: over 4 GB in 12 s):
-    8 s into the run, writing CSV as it goes, the peak RSS is under 1 GB; SIGTERM leaves nothing."""
+    8 CPU-s into the run (about 5 s on 2 idle cores), writing CSV as it goes, the peak RSS is under
+    1 GB; SIGTERM leaves nothing."""
     out = tmp_path / "big.csv"
     peak, rc, err = _peak_rss_while_running(["sweep", "paper_despin", "--vary",
                                              "vehicle.spin_rate=20rpm:120rpm:1000000000", "--csv", str(out)],
-                                            tmp_path, 8.0)
+                                            tmp_path, cpu_seconds=8.0)
     assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
     assert 0 < peak < GB, peak
     assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.slow
-@pytest.mark.timing
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
     """10^8 samples (and 10^12) are drawn chunk by chunk and summarised as they come (percentiles by
-    a sketch beyond 10^6): the peak RSS 8 s in is under 1 GB (it used to build every task up front
-    and keep every sample)."""
-    for samples in ("100000000", "1000000000000"):
-        peak, rc, err = _peak_rss_while_running(["montecarlo", "paper_despin", "--samples", samples,
-                                                 "--closed-form", "--disperse",
-                                                 "vehicle.Ixz_payload=normal(30,3) slug*ft**2"], tmp_path, 8.0)
+    a sketch beyond 10^6): the peak RSS 8 CPU-s in (about 2.5 x 10^7 samples) is under 1 GB (it used
+    to build every task up front and keep every sample). The two runs go side by side."""
+    runs = _peaks_while_running([["montecarlo", "paper_despin", "--samples", samples, "--closed-form",
+                                  "--disperse", "vehicle.Ixz_payload=normal(30,3) slug*ft**2"]
+                                 for samples in ("100000000", "1000000000000")], tmp_path, cpu_seconds=8.0)
+    for peak, rc, err in runs:
         assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
         assert 0 < peak < GB, peak
 

@@ -35,6 +35,7 @@ import dualspin.review
 import dualspin.simulate
 import dualspin.sweep
 
+from .conftest import without_progress
 from .test_sweep_cli import PNG_MAGIC, _assert_bad_input, _main
 
 SPIN = ["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:5"]
@@ -293,7 +294,6 @@ def test_reproduce_out_refuses_a_folder_with_other_files(tmp_path, no_compute):
 
 # -- 4. signals ------------------------------------------------------------------------------------
 
-@pytest.mark.timing     # stderr is the one line only if the first chunk is written before the progress display (1 s)
 def test_sigterm_removes_the_temporary_file(tmp_path):
     out = tmp_path / "big.csv"
     p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin", "--vary",
@@ -311,7 +311,7 @@ def test_sigterm_removes_the_temporary_file(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode in (130, 143), (p.returncode, stderr)
-    assert stderr == "dualspin: interrupted\n" and stdout == ""
+    assert without_progress(stderr) == "dualspin: interrupted\n" and stdout == ""
     assert os.listdir(tmp_path) == []
 
 
@@ -351,27 +351,41 @@ def test_signal_during_start_up_is_one_line(tmp_path, entry, sig, status):
     assert (p.returncode, stderr) == (status, "dualspin: interrupted\n")
 
 
-@pytest.mark.timing
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["INT", "TERM"])
-def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path, sig, status):
+def _cpu_seconds(pid: int) -> float:
+    """User and system CPU time of the process ``pid`` (all its threads), from /proc."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs /proc")
+def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path):
     """The nonlinear integrator is compiled and cannot see a signal; it runs in segments of about
     0.1 s, so Ctrl-C stops a run of minutes at once, with one line (it used to run on for 21 s and
-    end in ``SystemError: CPUDispatcher(...)``)."""
-    p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", "--model",
-                          "nonlinear", "--duration", "1000000", "--json"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end in ``SystemError: CPUDispatcher(...)``). SIGINT and SIGTERM go to two runs side by side, each
+    when it has used 4 CPU-s: start-up and the cached compilation take about 1.8, so it is then well
+    into the integration, on a busy machine as on an idle one."""
+    argv = [sys.executable, "-m", "dualspin.cli", "simulate", "paper_despin", "--model", "nonlinear",
+            "--duration", "1000000", "--json"]
+    runs = [(sig, status, subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                           text=True))
+            for sig, status in ((signal.SIGINT, 130), (signal.SIGTERM, 143))]
     try:
-        time.sleep(5.0)               # start-up, the cached compilation, and well into the integration
-        assert p.poll() is None, p.communicate()
-        t0 = time.monotonic()
-        p.send_signal(sig)
-        stdout, stderr = p.communicate(timeout=60)
-        took = time.monotonic() - t0
+        for sig, status, p in runs:
+            t0 = time.monotonic()
+            while p.poll() is None and _cpu_seconds(p.pid) < 4.0 and time.monotonic() - t0 < 300:
+                time.sleep(0.05)
+            assert p.poll() is None, p.communicate()
+            t0 = time.monotonic()
+            p.send_signal(sig)
+            stdout, stderr = p.communicate(timeout=60)
+            took = time.monotonic() - t0
+            assert (p.returncode, stderr, stdout) == (status, "dualspin: interrupted\n", ""), sig
+            assert took < 2.0, sig    # the segment (0.1 s), the clean-up and the interpreter's exit, on a busy machine
     finally:
-        if p.poll() is None:
-            p.kill()
-    assert (p.returncode, stderr, stdout) == (status, "dualspin: interrupted\n", "")
-    assert took < 2.0             # the segment (0.1 s), the clean-up and the interpreter's exit, on a busy machine
+        for _, _, p in runs:
+            if p.poll() is None:
+                p.kill()
 
 
 def test_integrator_segments_take_the_steps_of_one_call():

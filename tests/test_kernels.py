@@ -19,7 +19,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from dualspin import Controller, DualSpinVehicle, load_example
+from dualspin import Controller, DualSpinVehicle, analyze, load_example
 from dualspin.config import design_from_dict
 from dualspin.core import kernels
 from dualspin.core.solve import closed_forms, exact_roots, repeated_modes
@@ -177,6 +177,7 @@ def test_interpreted_and_compiled_kernels_give_the_same_bits():
 def test_small_batches_run_interpreted_and_analyze_never_imports_numba():
     assert kernels.backend(1, None) in ("python", "compiled")
     assert kernels.backend(kernels.COMPILED_MIN_POINTS, None) == "compiled"
+    assert kernels.backend(1, None, modes=kernels.COMPILED_MIN_MODES) == "compiled"
     code = ("import sys, dualspin; d = dualspin.load_example('paper_despin'); "
             "a = dualspin.analyze(d.vehicle, d.controller); "
             "assert round(a.nutation.tau_exact, 1) == 131.0; assert 'numba' not in sys.modules, 'numba'")
@@ -236,3 +237,20 @@ def test_is_cached_reads_numbas_index(tmp_path):
     assert out == "False"
     kernels.warm()
     assert kernels.is_cached()
+
+
+def test_a_design_of_many_modes_gives_the_same_bits_compiled_and_interpreted(monkeypatch):
+    """A design of COMPILED_MIN_MODES modes or more runs the compiled kernels even alone (its
+    interpreted loops cost more than loading them): the analysis is the interpreted one, bit for bit."""
+    import json
+
+    from .test_repeated_modes import _design
+
+    n = kernels.COMPILED_MIN_MODES
+    freqs = [float(x) for x in 5 + 75 * np.arange(n) / n]
+    d = _design(freqs, ["0.05 slug*ft**2"] * n, [0.01] * n)
+    out = {}
+    for mode in ("python", "compiled"):
+        monkeypatch.setenv("DUALSPIN_KERNELS", mode)
+        out[mode] = json.dumps(analyze(d.vehicle, d.controller).to_dict(), sort_keys=True, default=repr)
+    assert out["python"] == out["compiled"]

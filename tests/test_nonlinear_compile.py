@@ -49,7 +49,6 @@ def _run(tmp_path, cache_dir, name):
     return json.loads(p.stdout.strip().splitlines()[-1]), np.load(out)
 
 
-@pytest.mark.timing
 def test_first_nonlinear_simulate_compiles_in_seconds_and_matches_the_cached_run(tmp_path):
     import numba
 

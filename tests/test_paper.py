@@ -86,9 +86,8 @@ def test_reproduce_table_rows():
     assert rep.to_markdown().startswith("| quantity |")
 
 
-@pytest.mark.timing
 def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()           # the bound, 30 s, is 6 times the run's: it holds beside the other worker
     p = subprocess.run([sys.executable, "-m", "dualspin.cli", "reproduce", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
@@ -104,7 +103,7 @@ def test_reproduce_out_writes_every_figure_and_the_table(tmp_path):
 
 
 @pytest.mark.timing
-@pytest.mark.xdist_group("cli-shared")
+@pytest.mark.xdist_group("reproduce-timed")
 def test_reproduce_command_is_fast(shared_cli):
     p = shared_cli("reproduce", timeout=60, fresh=True)   # the README's first command: one run for both tests
     elapsed = p.seconds

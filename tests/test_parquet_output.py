@@ -36,6 +36,7 @@ from dualspin import sweep as sw
 from dualspin.csvformat import MIN_SPLIT_ROWS, CsvFormatter, csv_rows, csv_rows_per_row
 from dualspin.display import column_metadata, entry, stored_unit
 
+from .conftest import run_with_peak, without_progress
 from .test_hardening_outputs import _device
 from .test_sweep_cli import _assert_bad_input, _main, _strict_loads
 
@@ -368,7 +369,6 @@ def test_interrupt_while_streaming_leaves_the_old_file(tmp_path, monkeypatch, co
     assert sorted(os.listdir(tmp_path)) == ["s.parquet"] and (tmp_path / "s.parquet").read_text() == "old\n"
 
 
-@pytest.mark.timing     # stderr is the one line only if the first row group lands before the progress display (1 s)
 def test_sigterm_while_writing_parquet_removes_the_temporary_file(tmp_path):
     out = tmp_path / "big.parquet"
     p = subprocess.Popen([sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin", "--vary",
@@ -385,7 +385,7 @@ def test_sigterm_while_writing_parquet_removes_the_temporary_file(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
-    assert (p.returncode, stderr, stdout) == (143, "dualspin: interrupted\n", "")
+    assert (p.returncode, without_progress(stderr), stdout) == (143, "dualspin: interrupted\n", "")
     assert os.listdir(tmp_path) == []
 
 
@@ -436,18 +436,19 @@ def test_1e8_point_closed_form_sweep_to_parquet_stays_within_1_GB(tmp_path):
     """10^8 points streamed row group by row group: the command's peak RSS stays under 1 GB. The file
     (about 12 GB) goes to /dev/null through a symlink named .parquet, written in place like any device,
     so the test exercises the whole writer (encoding, compression, the file's writes) but not the disk.
-    The command runs under a small parent of its own, whose RUSAGE_CHILDREN is the command's alone."""
+    The command runs under a small parent of its own, whose RUSAGE_CHILDREN is the command's alone.
+
+    The run is also the suite's 10^8-point summary sweep: ``--out`` adds the writer to the pipeline of
+    a summary-only sweep (the same chunks, summary and boundary finder; the same stdout), so its
+    summary is checked here, and the summary-only command at 10^7 points in
+    ``test_batch.test_closed_form_summary_sweep_streams_in_bounded_memory``."""
     link = tmp_path / "s.parquet"
     link.symlink_to(os.devnull)
-    argv = [sys.executable, "-m", "dualspin.cli", "sweep", "paper_despin",
-            "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
-            "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:10000", "--out", str(link)]
-    parent = ("import json, resource, subprocess, sys; p = subprocess.run(json.loads(sys.argv[1]), "
-              "capture_output=True, text=True); print(json.dumps([p.returncode, p.stdout, p.stderr, "
-              "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss]))")
-    r = subprocess.run([sys.executable, "-c", parent, json.dumps(argv)], capture_output=True, text=True,
-                       timeout=1200, check=True)
-    rc, stdout, stderr, peak_kb = json.loads(r.stdout)
+    rc, stdout, stderr, peak_kb = run_with_peak("sweep", "paper_despin",
+                                                "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
+                                                "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:10000",
+                                                "--out", link, timeout=1200)
     assert rc == 0, stderr
     assert "100000000 points" in stdout
     assert peak_kb < 1024 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
+    assert math.isfinite(float(stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))

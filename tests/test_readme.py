@@ -23,8 +23,11 @@ def _commands():
 
 
 def _timed(cmd):
-    """``dualspin reproduce`` is timed by test_paper on the same (shared) run: whichever starts it runs alone."""
-    return pytest.param(cmd, marks=pytest.mark.timing) if cmd == "dualspin reproduce" else cmd
+    """``dualspin reproduce`` is timed by test_paper on the same (shared) run: whichever starts it runs
+    alone; the two meet in a group of their own, which the suite runs last (tests/conftest.py)."""
+    if cmd != "dualspin reproduce":
+        return cmd
+    return pytest.param(cmd, marks=[pytest.mark.timing, pytest.mark.xdist_group("reproduce-timed")])
 
 
 @pytest.mark.parametrize("cmd", [_timed(c) for c in _commands()])

@@ -72,6 +72,28 @@ def test_analyze_imports_only_what_it_uses(example, json):
     assert "pint" not in names, "the examples' units are converted without pint"
 
 
+@pytest.mark.parametrize("preset", [None, "2"])
+def test_the_command_runs_blas_on_one_thread_unless_told(preset):
+    """``dualspin`` sets OPENBLAS_NUM_THREADS=1 before numpy loads OpenBLAS (src/dualspin/cli.py);
+    a value in the environment is kept. Read from OpenBLAS itself, in the command's process."""
+    import os
+
+    code = ("import ctypes, glob, os\n"
+            "import dualspin.cli\n"
+            "import numpy\n"
+            "libs = os.path.join(os.path.dirname(numpy.__file__), '..', 'numpy.libs')\n"
+            "blas = ctypes.CDLL(glob.glob(os.path.join(libs, '*openblas*'))[0])\n"
+            "get = [n for n in ('scipy_openblas_get_num_threads64_', 'openblas_get_num_threads64_',\n"
+            "                   'openblas_get_num_threads') if hasattr(blas, n)][0]\n"
+            "print(getattr(blas, get)())\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == [preset or "1"]
+
+
 def test_the_library_analyzes_without_python_control_and_still_speaks_it():
     """The numeric path needs no python-control; ``Controller.tf`` and a user's system import it then."""
     code = ("import sys, dualspin\n"

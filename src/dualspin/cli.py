@@ -13,6 +13,14 @@ import os
 import sys
 from pathlib import Path
 
+# BLAS on one thread (before numpy loads OpenBLAS; a variable the user has set is kept): dualspin's
+# matrices are small (a closed loop of a few dozen states, a 10 x 10 exponential), and a second
+# BLAS thread hands every call over and back, which on a busy 2-core machine took 3 ms for a
+# 10 x 10 solve against 12 us on one (an `analyze` of a digital loop: 16 % less CPU on one thread,
+# idle; more when busy). The parallelism is the compiled kernels' threads and the worker
+# processes, which inherit this.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from .errors import DualSpinError
 
 # numpy, pint and the numerical modules (``output``, ``textout`` and every study) are imported inside
@@ -111,11 +119,12 @@ def _check_outputs(args, *names) -> None:
             seen[real] = flags[name]
 
 
-def _note_kernel_compile(points: int) -> None:
+def _note_kernel_compile(points: int, modes: int = 1) -> None:
     """Say on stderr when this run compiles the batch kernels (the first sweep or Monte Carlo of
-    COMPILED_MIN_POINTS points or more after installation; ``make demo`` compiles them beforehand)."""
+    COMPILED_MIN_POINTS points, or analysis of COMPILED_MIN_MODES modes, or more after installation;
+    ``make demo`` compiles them beforehand)."""
     from .core import kernels
-    if points >= kernels.COMPILED_MIN_POINTS and kernels.enabled() and not kernels.is_cached():
+    if kernels.backend(points, modes=modes) == "compiled" and kernels.enabled() and not kernels.is_cached():
         print("dualspin: compiling the batch kernels (first run after installation only, about 30 s; "
               "`make demo` does it at set-up)", file=sys.stderr)
 
@@ -716,6 +725,7 @@ def cmd_analyze(args) -> int:
     from .hardware import linear_equivalent
 
     d = load(args.config)
+    _note_kernel_compile(1, len(d.vehicle.flex_modes) + d.vehicle.has_nutation)
     a = analyze(d.vehicle, d.controller, d.name, motor=d.motor, nutation_rate=_nutation_rate(args))
     out = a.to_dict()
     # the analysis is of G(s) as configured; what of the real parts is linear enters simulate's reference

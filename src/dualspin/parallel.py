@@ -29,13 +29,14 @@ def _process_init() -> None:
 
 
 def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=None, size=None,
-                processes: bool = False):
+                processes: bool = False, preload: tuple = ()):
     """Yield ``fn(*args)`` for every ``args`` in ``arglist`` (any iterable, consumed as the window
     of in-flight tasks moves on), in order.
 
     ``client``: a ``dask.distributed.Client`` to run on instead of threads.
     ``processes``: a pool of ``workers`` processes instead of threads (``fn`` and its arguments
-    must pickle).
+    must pickle); ``preload``: modules the fork server imports before it forks them (each worker
+    would otherwise import them itself; no module may start a thread or compile at import).
     ``progress.update(size(args))`` is called as each result is yielded.
     """
     it = iter(arglist)                       # consumed lazily: a task list of any length costs nothing
@@ -59,8 +60,9 @@ def ordered_map(fn, arglist, workers: int | None = None, client=None, progress=N
         if processes:
             import multiprocessing as mp
 
-            pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver"),
-                                          initializer=_process_init)
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload(list(preload))     # read when this process's fork server starts
+            pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_process_init)
         else:
             pool = cf.ThreadPoolExecutor(workers)
         submit = lambda args: pool.submit(fn, *args)  # noqa: E731

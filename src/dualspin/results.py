@@ -114,9 +114,7 @@ def _mode_columns(m, root, root_net, root_open, root24) -> dict:
               "tau_net_closed_form_s": tnet,
               "damping_ratio_net_closed_form": ix.damping_ratio(tnet, rootf)})
     if m.is_nutation:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c["tau_high_gain_s"] = ix.tau_high_gain(m.coupling, m.omega, A_bar, phi)
-            c["tau_low_gain_s"] = ix.tau_low_gain(m.coupling, m.omega, A_bar, phi)
+        c["tau_high_gain_s"], c["tau_low_gain_s"] = ix.tau_gain_limits(m.coupling, m.omega, A_bar, phi)
         c["tau_passive_s"] = np.where(np.isinf(m.tau_extra), np.nan, m.tau_extra)   # nan: no passive damping
         c["energy_sink_tau_s"] = np.where(np.isinf(sink), np.nan, sink)              # nan: no damper
         c["energy_sink_coupling"] = (m.sink_coupling if m.sink_coupling is not None

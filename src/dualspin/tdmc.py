@@ -683,6 +683,11 @@ def metrics(runs: Runs, refs: list, opt: TDOptions, at_times: list[float], torqu
 
 # --- one chunk ---------------------------------------------------------------------------------------
 
+# what a worker process imports to run a chunk: imported once, by the pool's fork server (ordered_map)
+_WORKER_MODULES = ("dualspin.tdmc", "dualspin.simulate", "dualspin.results", "dualspin.core.solve",
+                   "dualspin.params", "dualspin.core.nonlinear", "dualspin.core.fit", "dualspin.core.attitude",
+                   "scipy.optimize")
+
 def _td_chunk(design: Design, disps: list[Dispersion], seed: int, index: int, n: int, opt: TDOptions,
               at_times: tuple):
     """Chunk ``index``: draw, analyse (the results table, as the analysis Monte Carlo), simulate and
@@ -833,7 +838,8 @@ def run(design: Design, disps: list[Dispersion], samples: int, seed: int, opt: T
         _compile_once(design)
     tasks = ((design, disps, seed, i, min(chunk, samples - i * chunk), opt, at_times)
              for i in range((samples + chunk - 1) // chunk))
-    results = ordered_map(_td_chunk, tasks, workers, client, progress, size=lambda t: t[4], processes=True)
+    results = ordered_map(_td_chunk, tasks, workers, client, progress, size=lambda t: t[4], processes=True,
+                          preload=_WORKER_MODULES)
     summary = Summary(True, METRICS)
     failed = {r.text: 0 for r in requirements}
     worst = {r.text: _WorstBy() for r in requirements}

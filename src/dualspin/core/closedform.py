@@ -100,16 +100,23 @@ def root_shift(coupling, omega, H):
 
 def tau_high_gain(coupling, omega, A_bar, phi):
     """Eq. (18), A-bar >> 1:  tau ~ -2 (1 - r)^{3/2} / (r omega_n) * A-bar / sin phi."""
-    r = np.asarray(coupling, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return -2.0 * (1.0 - r) ** 1.5 / (r * omega) * np.asarray(A_bar) / np.sin(phi)
+    return tau_gain_limits(coupling, omega, A_bar, phi)[0]
 
 
 def tau_low_gain(coupling, omega, A_bar, phi):
     """Eq. (19), A-bar << 1:  tau ~ -2 (1 - r)^{3/2} / (r omega_n) * 1 / (A-bar sin phi)."""
+    return tau_gain_limits(coupling, omega, A_bar, phi)[1]
+
+
+def tau_gain_limits(coupling, omega, A_bar, phi):
+    """Eqs. (18) and (19) together, sharing -2 (1 - r)^{3/2} / (r omega_n) and sin phi:
+    (tau at A-bar >> 1, tau at A-bar << 1)."""
     r = np.asarray(coupling, float)
+    A_bar = np.asarray(A_bar)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return -2.0 * (1.0 - r) ** 1.5 / (r * omega) / (np.asarray(A_bar) * np.sin(phi))
+        k = -2.0 * (1.0 - r) ** 1.5 / (r * omega)
+        sin_phi = np.sin(phi)
+        return k * A_bar / sin_phi, k / (A_bar * sin_phi)
 
 
 def phase_stabilizes(phi):

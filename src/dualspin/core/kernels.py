@@ -23,13 +23,15 @@ dependent operations overlap; scratch is per block, in the first-level cache.
 **One code path for every N.** The kernels are plain Python functions over float64 scalars (a
 complex number is a pair of floats, every operation spelled out: +, -, *, /, and sqrt, exp, cos,
 sin of :mod:`math`; never a fused multiply-add or a vectorised libm). From
-:data:`COMPILED_MIN_POINTS` points on (or once they are loaded in the process) numba compiles the
-very same functions (``parallel=True``, ``cache=True``, ``nogil``); a smaller batch runs them in
-the interpreter on numpy scalars. IEEE arithmetic rounds each operation the same way in both and
-both call the same C library for exp, cos and sin, so a point gives the same bits alone as among
-10^8 (tests/test_kernels.py). The one exception is *how* the code runs for a few points: then
+:data:`COMPILED_MIN_POINTS` points or :data:`COMPILED_MIN_MODES` modes on (or once they are loaded
+in the process) numba compiles the very same functions (``parallel=True``, ``cache=True``,
+``nogil``); a smaller batch runs them in the interpreter on numpy scalars. IEEE arithmetic rounds
+each operation the same way in both and both call the same C library for exp, cos and sin, so a
+point gives the same bits alone as among 10^8 (tests/test_kernels.py). The one exception is *how* the code runs for a few points: then
 numba is not imported, and ``dualspin analyze`` (N = 1 and 2) keeps its start-up (numba's import
-and its first cached call take 0.4-1 s here, against a budget of 0.8 s for the whole command).
+and its first cached call take 0.4-1 s here, against a budget of 0.8 s for the whole command); a
+design of 40 modes takes about as long interpreted (its loops are O(modes^2) per point), one of
+200 modes 12 CPU-s against 2.7 compiled.
 ``DUALSPIN_KERNELS=compiled|python`` forces one way, ``DUALSPIN_KERNELS=numpy`` the old numpy path.
 
 Against the numpy path the results agree to round-off: the closed forms bit for bit but for
@@ -59,7 +61,9 @@ EXP_MAX = 709.0
 
 COUPLED, EQ24 = 0, 1
 BLOCK = 256                 # points per block of the parallel loop (one scratch allocation each)
-COMPILED_MIN_POINTS = 16    # smaller batches run the same functions interpreted (no numba import)
+COMPILED_MIN_POINTS = 16    # smaller batches run the same functions interpreted (no numba import),
+COMPILED_MIN_MODES = 40     # but for a design of this many modes: its interpreted loops (O(modes) per
+                            # evaluation of Phi, for each mode) then cost more than loading the compiled ones
 SERIAL_MAX_POINTS = 2 * BLOCK   # up to two blocks run on one thread: waking the others costs more than
                                 # they save (0.4 ms against 3.5-5.6 ms per 1-point table on a busy machine)
 
@@ -646,18 +650,21 @@ def compiled_loaded() -> bool:
     return _JIT is not None
 
 
-def backend(n: int, prefer: str | None = None) -> str:
-    """``"compiled"`` or ``"python"`` for a batch of ``n`` points: compiled from
-    :data:`COMPILED_MIN_POINTS` points on, or when already loaded; ``prefer`` (or the environment
-    variable ``DUALSPIN_KERNELS``) forces one. Either gives the same bits."""
+def backend(n: int, prefer: str | None = None, modes: int = 1) -> str:
+    """``"compiled"`` or ``"python"`` for a batch of ``n`` points of ``modes`` modes: compiled from
+    :data:`COMPILED_MIN_POINTS` points or :data:`COMPILED_MIN_MODES` modes on, or when already
+    loaded; ``prefer`` (or the environment variable ``DUALSPIN_KERNELS``) forces one. Either gives
+    the same bits."""
     prefer = prefer or os.environ.get("DUALSPIN_KERNELS", "").strip().lower() or None
     if prefer in ("compiled", "python"):
         return prefer
-    return "compiled" if (_JIT is not None or n >= COMPILED_MIN_POINTS) else "python"
+    big = n >= COMPILED_MIN_POINTS or modes >= COMPILED_MIN_MODES
+    return "compiled" if (_JIT is not None or big) else "python"
 
 
-def _run(name, n, prefer, *args):
-    if backend(n, prefer) == "python":
+def _run(name, pk, prefer, *args):
+    n = pk.n
+    if backend(n, prefer, pk.n_modes) == "python":
         return getattr(_PY, name)(*args)
     f = getattr(_compile(), name)
     with _RUN_LOCK:
@@ -754,7 +761,7 @@ def closed_form_mode(pk: Packed, mode: int, prefer: str | None = None) -> dict:
     out = dict(coupling=r(), omega=r(), H=c(), s_o=c(), uncoupled=c(), seed=c(), M=r(), tau_published=r(),
                tau_corrected=r(), tau_extra=np.empty(0) if none else r(),
                uncoupled_net=c() if net else np.empty(0, complex))
-    _run("closed_form_kernel", n, prefer, n, mode, pk.nut, pk.has_passive, *pk.arrays, *out.values())
+    _run("closed_form_kernel", pk, prefer, n, mode, pk.nut, pk.has_passive, *pk.arrays, *out.values())
     if not net:            # u - 0 = u: the same values (as numpy's path shares it for a flexible mode)
         out["uncoupled_net"] = out["uncoupled"]
     if none:               # a constant: a read-only view, as numpy's path gives several fields
@@ -777,7 +784,7 @@ def newton_mode(pk: Packed, mode: int, seed, uncoupled, coupling, passive=False,
     if coupling.size not in (1, n):
         raise ValueError(f"batch of {n} points: coupling of {coupling.size}")
     root, flag = np.empty(n, complex), np.empty(n, np.bool_)
-    _run("newton_kernel", n, prefer, n, mode, pk.nut, bool(passive), EQ24 if model == "eq24" else COUPLED,
+    _run("newton_kernel", pk, prefer, n, mode, pk.nut, bool(passive), EQ24 if model == "eq24" else COUPLED,
          float(eps), int(maxiter), float(tol), bool(checks), bool(force), *pk.arrays,
          _cvec(seed, n), _cvec(uncoupled, n), coupling, root, flag)
     return root, flag

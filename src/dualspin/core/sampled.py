@@ -39,57 +39,67 @@ from .plant import PlantParams, state_matrices
 
 
 def _gammas(A: np.ndarray, B: np.ndarray, T: float, tau_d: float):
-    """Phi, Gamma0, Gamma1 of the hold with computation delay (module docstring)."""
-    n = A.shape[0]
-
-    def phi_gamma(t):
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n], M[:n, n] = A * t, B * t
-        E = expm(M)
-        return E[:n, :n], E[:n, n]
-
-    Phi, G = phi_gamma(T)
+    """Phi, Gamma0, Gamma1 of the hold with computation delay (module docstring), of one plant
+    (A (n, n), B (n,)) or of a stack of plants (A (..., n, n), B (..., n)): one ``expm`` call
+    on the stack of the augmented matrices [[A t, B t], [0, 0]] of every time t needed."""
+    n = A.shape[-1]
+    ts = (T,) if tau_d == 0 else (T, T - tau_d, tau_d)
+    M = np.zeros((len(ts), *A.shape[:-2], n + 1, n + 1))
+    for i, t in enumerate(ts):
+        M[i, ..., :n, :n], M[i, ..., :n, n] = A * t, B * t
+    E = expm(M)
+    Phi, G = E[..., :n, :n], E[..., :n, n]
     if tau_d == 0:        # no computation delay: Gamma1 = 0 (and unused, closed_loop_z has no u[k-1])
-        return Phi, G, np.zeros(n)
-    P1, G0 = phi_gamma(T - tau_d)
-    _, Gd = phi_gamma(tau_d)
-    return Phi, G0, P1 @ Gd
+        return Phi[0], G[0], np.zeros(B.shape)
+    return Phi[0], G[1], (Phi[1] @ G[2][..., None])[..., 0]
 
 
 def closed_loop_z(p: PlantParams, ctrl, T: float, td: float) -> np.ndarray:
     """Closed-loop transition matrix of [plant, u[k-1] (with a compute delay), controller] for the
-    discrete controller ``ctrl = (Ac, Bc, Cc, Dc)``, sample time ``T`` and computation delay ``td``."""
+    discrete controller ``ctrl = (Ac, Bc, Cc, Dc)``, sample time ``T`` and computation delay ``td``;
+    for a batch of plants (``p``'s arrays of one shape ``S``, as :func:`_scaled` gives) the stack
+    (S..., N, N), the controller's blocks shared."""
     A, B, iz = state_matrices(p)
     Phi, G0, G1 = _gammas(A, B, T, td)
-    n = A.shape[0]
+    n = A.shape[-1]
     Ac, Bc, Cc, Dc = ctrl
     k = Ac.shape[0]
     C = np.zeros(n)
     C[iz] = 1.0
     d = 1 if td > 0 else 0
     N = n + d + k
-    M = np.zeros((N, N))
+    M = np.zeros((*A.shape[:-2], N, N))
     g_x = float(Dc[0, 0]) * C                            # g = Cc xc + Dc theta, u = -g
-    M[:n, :n] = Phi - np.outer(G0, g_x)
+    M[..., :n, :n] = Phi - G0[..., :, None] * g_x
     if k:
-        M[:n, n + d:] = -np.outer(G0, Cc[0])
-        M[n + d:, :n] = np.outer(Bc[:, 0], C)
-        M[n + d:, n + d:] = Ac
+        M[..., :n, n + d:] = -(G0[..., :, None] * Cc[0])
+        M[..., n + d:, :n] = np.outer(Bc[:, 0], C)
+        M[..., n + d:, n + d:] = Ac
     if d:
-        M[:n, n] = G1
-        M[n, :n] = -g_x
+        M[..., :n, n] = G1
+        M[..., n, :n] = -g_x
         if k:
-            M[n, n + d:] = -Cc[0]
+            M[..., n, n + d:] = -Cc[0]
     return M
 
 
-def _scaled(p: PlantParams, eps: float) -> PlantParams:
-    return p._replace(Ixz=p.Ixz * math.sqrt(eps), delta2=p.delta2 * eps)
+def _scaled(p: PlantParams, eps) -> PlantParams:
+    """``p`` with its despin-axis couplings scaled by sqrt(eps) (Ixz, and delta_i via delta_i^2); an
+    array ``eps`` gives a batch of plants, one per value (``delta2`` of shape (m, *eps.shape))."""
+    return p._replace(Ixz=p.Ixz * np.sqrt(eps), delta2=np.multiply.outer(p.delta2, eps))
+
+
+def _eigvals(M: np.ndarray) -> list:
+    """``np.linalg.eigvals`` of each matrix of the stack M (..., N, N) in one call, as a list over the
+    leading axis: real where all a matrix's eigenvalues are (numpy's convention for one matrix)."""
+    return [w if (w.imag != 0).any() else w.real for w in np.linalg.eigvals(M)]
 
 
 def z_roots(p: PlantParams, ctrl, T: float, td: float, starts: list, steps: int = 60):
     """All closed-loop roots (s = ln z / T) and each mode's root by continuation in the coupling:
-    ``starts`` is [(name, z at zero coupling)], e.g. e^{j omega_n T} for nutation."""
+    ``starts`` is [(name, z at zero coupling)], e.g. e^{j omega_n T} for nutation. The eigenvalues
+    along the path (``steps`` couplings up to the real one) are computed in one batch, when a mode
+    first needs them."""
     lam = np.linalg.eigvals(closed_loop_z(p, ctrl, T, td))
     modes = {}
     # a flexible mode without coupling (rho = 0, e.g. the uncoupled members of a repeated group,
@@ -97,11 +107,11 @@ def z_roots(p: PlantParams, ctrl, T: float, td: float, starts: list, steps: int 
     fixed = [z0 for name, z0 in starts if name.startswith("flex_modes.")
              and float(p.delta2[int(name.split(".")[1])]) == 0.0]
     path = np.linspace(0, 1, steps + 1)[1:]
-    eigs = {}                                     # the eigenvalues along the path, shared by the modes
+    eigs = []                                     # the eigenvalues along the path, shared by the modes
 
     def eigenvalues(j):
-        if j not in eigs:
-            eigs[j] = np.linalg.eigvals(closed_loop_z(_scaled(p, path[j]), ctrl, T, td))
+        if not eigs:
+            eigs.extend(_eigvals(closed_loop_z(_scaled(p, path), ctrl, T, td)))
         return eigs[j]
 
     for name, z0 in starts:

@@ -470,32 +470,47 @@ def _newton_numpy(b, modes, fixed, passive, model, force_fallback):
 def _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues):
     """The rest of :func:`exact_roots`: modes on one root, the fallback of the doubtful points,
     crossings, separations."""
-    for i in range(len(out)):                     # two modes on nearly one root: both are suspect
-        for j in range(i):
-            same = np.abs(out[i] - out[j]) < close * np.abs(out[i])
-            flags[i] |= same & ~fixed[i]
-            flags[j] |= same & ~fixed[j]
+    step = max(1, (1 << 16) // max(b.n, 1))      # modes j compared with mode i at a time, (step, N) arrays
+    for i in range(1, len(out)):                  # two modes on nearly one root: both are suspect
+        for j0 in range(0, i, step):
+            same = np.abs(out[i] - np.asarray(out[j0:min(i, j0 + step)])) < close * np.abs(out[i])
+            flags[i] |= same.any(axis=0) & ~fixed[i]
+            for j in np.nonzero(same.any(axis=1))[0]:
+                flags[j0 + j] |= same[j] & ~fixed[j0 + j]
+    eig = {}                # the closed-loop eigenvalues of the points idx, once for all the modes there
+
+    def fallback(k, idx):
+        sub = b.take(idx)
+        lam = None
+        if model == "coupled":
+            key = idx.tobytes()
+            if key not in eig:
+                eig[key] = closed_loop_eigenvalues(sub, passive)
+            lam = eig[key]
+        return _fallback(sub, starts[k][idx], seeds[k][idx], model, passive, lam)
+
     final, methods = [], []
     for k, (s, bad) in enumerate(zip(out, flags)):
         method = np.zeros(b.n, np.int8)
         idx = np.nonzero(bad)[0]
         if idx.size:
             s = s.copy()
-            s[idx], method[idx] = _fallback(b.take(idx), starts[k][idx], seeds[k][idx], model, passive)
+            s[idx], method[idx] = fallback(k, idx)
         final.append(s)
         methods.append(method)
     # a Newton root that another mode's continuation has ended on belongs to that mode (near a
     # crossing of two modes' frequencies): follow this one's own path too
+    followed = [bool(np.any(m != NEWTON)) for m in methods]     # modes with a point off Newton's root
     for i in range(len(final)):
         for j in range(len(final)):
-            if i == j:
+            if i == j or not followed[j]:       # (no point of j off Newton: no idx below)
                 continue
             with np.errstate(invalid="ignore"):
                 same = np.abs(final[i] - final[j]) < close * np.abs(final[i])
             idx = np.nonzero(same & (methods[i] == NEWTON) & (methods[j] != NEWTON) & ~fixed[i])[0]
             if idx.size:
-                final[i][idx], methods[i][idx] = _fallback(b.take(idx), starts[i][idx], seeds[i][idx], model,
-                                                           passive)
+                final[i][idx], methods[i][idx] = fallback(i, idx)
+                followed[i] = True
     roots = []
     for m, s, method in zip(modes, final, methods):
         r = RootArrays(m.name, s, method)
@@ -518,9 +533,10 @@ def _separation(s, lam):
     return np.min(d, axis=1) / np.abs(s), mism
 
 
-def _fallback(sub: Batch, start, seed, model, passive):
+def _fallback(sub: Batch, start, seed, model, passive, lam=None):
     """Continuation from the roots ``start`` at eps = 0 (vectorised fixed steps, then adaptive per
-    point where that failed), confirmed on the batched eigenvalues of the closed-loop matrices."""
+    point where that failed), confirmed on the batched eigenvalues of the closed-loop matrices
+    (``lam``, :func:`closed_loop_eigenvalues` of ``sub``: computed here if not given)."""
     start = np.broadcast_to(start, (sub.n,)).astype(complex)
     sc, ok = continuation(sub, start, model, passive)
     for steps in (128, 512):                 # finer vectorised paths for the points that failed
@@ -533,7 +549,7 @@ def _fallback(sub: Batch, start, seed, model, passive):
         sc[i], ok[i], _ = adaptive_continuation(sub.take(np.array([i])), complex(start[i]), model, passive)
     method = np.where(ok, CONTINUATION, NEAREST).astype(np.int8)
     if model == "coupled":
-        lam = closed_loop_eigenvalues(sub, passive)
+        lam = closed_loop_eigenvalues(sub, passive) if lam is None else lam
         target = np.where(ok, sc, seed)
         k = np.argmin(np.abs(lam - target[:, None]), axis=1)
         picked = lam[np.arange(sub.n), k]
