@@ -96,6 +96,14 @@ def without_progress(stderr: str) -> str:
     return _PROGRESS_LINE.sub("", stderr)
 
 
+def cpu_seconds(pid: int) -> float:
+    """User and system CPU time of the process ``pid`` (all its threads), from /proc: the work it
+    has done, the same on a busy machine as on an idle one."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 _PEAK_PARENT = ("import json, resource, subprocess, sys; p = subprocess.run(json.loads(sys.argv[1]), "
                 "capture_output=True, text=True); print(json.dumps([p.returncode, p.stdout, p.stderr, "
                 "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss]))")

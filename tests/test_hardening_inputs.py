@@ -23,6 +23,7 @@ from dualspin.errors import ConfigError
 from dualspin.units import KINDS, MAX_QUANTITY_CHARS, MAX_STAGES, cli_quantity, parse_quantity
 
 from . import forkcli
+from .conftest import cpu_seconds
 
 DATA = resources.files("dualspin") / "data"
 DESPIN = (DATA / "paper_despin.toml").read_text(encoding="utf-8")
@@ -261,19 +262,18 @@ def test_empty_csv_path(tmp_path, capsys, argv, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def _peak_rss_while_running(argv, cwd, cpu_seconds):
-    """Run ``dualspin argv`` until it has used ``cpu_seconds`` of CPU (user and system, all its
+def _peak_rss_while_running(argv, cwd, cpu):
+    """Run ``dualspin argv`` until it has used ``cpu`` seconds of CPU (user and system, all its
     threads: the same work on a busy machine as on an idle one) or ends, then SIGTERM it; returns
     (peak resident set size in bytes from the kernel's VmHWM, return code, stderr)."""
-    return _peaks_while_running([argv], cwd, cpu_seconds)[0]
+    return _peaks_while_running([argv], cwd, cpu)[0]
 
 
-def _peaks_while_running(argvs, cwd, cpu_seconds):
+def _peaks_while_running(argvs, cwd, cpu):
     """:func:`_peak_rss_while_running` of several commands at once, side by side: a list of
     (peak, return code, stderr), one per command."""
     import signal
     import time
-    tick = os.sysconf("SC_CLK_TCK")
     procs = [subprocess.Popen([sys.executable, "-m", "dualspin.cli", *argv], cwd=cwd, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for argv in argvs]
     peaks = [0] * len(procs)
@@ -290,11 +290,10 @@ def _peaks_while_running(argvs, cwd, cpu_seconds):
                         for line in f:
                             if line.startswith("VmHWM:"):
                                 peaks[i] = max(peaks[i], int(line.split()[1]) * 1024)
-                    with open(f"/proc/{p.pid}/stat") as f:
-                        fields = f.read().rsplit(")", 1)[1].split()
+                    used = cpu_seconds(p.pid)
                 except FileNotFoundError:         # ended (and reaped) between the poll and the read
                     continue
-                if (int(fields[11]) + int(fields[12])) / tick < cpu_seconds:     # utime + stime
+                if used < cpu:
                     running += 1
                 else:
                     p.send_signal(signal.SIGTERM)
@@ -325,7 +324,7 @@ def test_billion_point_sweep_streams_in_bounded_memory(tmp_path):
     out = tmp_path / "big.csv"
     peak, rc, err = _peak_rss_while_running(["sweep", "paper_despin", "--vary",
                                              "vehicle.spin_rate=20rpm:120rpm:1000000000", "--csv", str(out)],
-                                            tmp_path, cpu_seconds=8.0)
+                                            tmp_path, cpu=8.0)
     assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
     assert 0 < peak < GB, peak
     assert os.listdir(tmp_path) == []
@@ -339,7 +338,7 @@ def test_monte_carlo_of_1e8_samples_streams_in_bounded_memory(tmp_path):
     to build every task up front and keep every sample). The two runs go side by side."""
     runs = _peaks_while_running([["montecarlo", "paper_despin", "--samples", samples, "--closed-form",
                                   "--disperse", "vehicle.Ixz_payload=normal(30,3) slug*ft**2"]
-                                 for samples in ("100000000", "1000000000000")], tmp_path, cpu_seconds=8.0)
+                                 for samples in ("100000000", "1000000000000")], tmp_path, cpu=8.0)
     for peak, rc, err in runs:
         assert rc == 143 and err.endswith("dualspin: interrupted\n") and "Traceback" not in err, err
         assert 0 < peak < GB, peak

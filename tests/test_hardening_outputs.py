@@ -35,7 +35,7 @@ import dualspin.review
 import dualspin.simulate
 import dualspin.sweep
 
-from .conftest import without_progress
+from .conftest import cpu_seconds, without_progress
 from .test_sweep_cli import PNG_MAGIC, _assert_bad_input, _main
 
 SPIN = ["sweep", "paper_despin", "--vary", "vehicle.spin_rate=20rpm:120rpm:5"]
@@ -351,13 +351,6 @@ def test_signal_during_start_up_is_one_line(tmp_path, entry, sig, status):
     assert (p.returncode, stderr) == (status, "dualspin: interrupted\n")
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User and system CPU time of the process ``pid`` (all its threads), from /proc."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 @pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs /proc")
 def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path):
     """The nonlinear integrator is compiled and cannot see a signal; it runs in segments of about
@@ -373,7 +366,7 @@ def test_signal_during_the_compiled_integrator_stops_it_within_a_second(tmp_path
     try:
         for sig, status, p in runs:
             t0 = time.monotonic()
-            while p.poll() is None and _cpu_seconds(p.pid) < 4.0 and time.monotonic() - t0 < 300:
+            while p.poll() is None and cpu_seconds(p.pid) < 4.0 and time.monotonic() - t0 < 300:
                 time.sleep(0.05)
             assert p.poll() is None, p.communicate()
             t0 = time.monotonic()
