@@ -17,6 +17,15 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # z_roots' 10 x 10 solves from 12 us to 3 ms each on this busy machine). Set before numpy is imported.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import signal  # noqa: E402
+
+# A suite started in the background by a non-interactive shell (``make test &``) inherits SIGINT
+# ignored, and so would every process it starts (an ignored signal stays ignored across exec): the
+# tests of Ctrl-C would then see a command that never hears it. A handler here (the interpreter's
+# own) is reset to the default in each process started from now on, the xdist workers included.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 import pytest  # noqa: E402
 
 from dualspin import Controller, DualSpinVehicle, FlexMode, load_example
