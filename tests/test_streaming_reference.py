@@ -18,7 +18,7 @@ import pytest
 import dualspin
 from dualspin import montecarlo as mc
 from dualspin import sweep as sw
-from dualspin.results import _phase
+from dualspin.core.closedform import loop_phase
 
 
 def _awkward(rng, n, zeros=True):
@@ -138,7 +138,7 @@ def test_phase_is_angle_mod_two_pi():
     H = (rng.normal(size=10000) + 1j * rng.normal(size=10000)) * 10.0 ** rng.uniform(-300, 300, 10000)
     H[:8] = [0, -0.0, complex(0, -0.0), complex(-0.0, -0.0), complex(-1, -0.0), complex(1, -1e-300),
              complex(np.nan, 1), complex(-1, 1e-320)]
-    assert np.array_equal(_phase(H).view(np.int64), np.mod(np.angle(H), 2 * np.pi).view(np.int64))
+    assert np.array_equal(loop_phase(H).view(np.int64), np.mod(np.angle(H), 2 * np.pi).view(np.int64))
 
 
 @pytest.mark.parametrize("n", [1, 4, 5, 6, 50, 5000])

@@ -159,7 +159,7 @@ class ClosedForm:
     @property
     def phase(self) -> float:
         """phi in [0, 2 pi)."""
-        return float(np.angle(self.H)) % (2 * math.pi)
+        return float(ix.loop_phase(self.H))
 
     @property
     def gain_bar(self) -> float:

@@ -620,19 +620,17 @@ def _stage_params(family: str, X: np.ndarray) -> dict:
 
 
 def _stage_gain(stype: str, p: dict, w: np.ndarray) -> np.ndarray:
-    """|G_stage(j w)| (P, len(w)) of a population of stages (elementwise, in blocks of
-    :data:`~dualspin.core.margins.BLOCK_SAMPLES` samples: the values of the whole at once)."""
+    """|G_stage(j w)| (P, len(w)) of a population of stages (elementwise, in
+    :func:`~dualspin.core.margins.row_blocks`: the values of the whole at once)."""
     from .core.controller import horner, stage_coefficients
-    from .core.margins import BLOCK_SAMPLES
+    from .core.margins import row_blocks
 
     num, den = stage_coefficients(stype, {k: np.asarray(v, float)[:, None] for k, v in p.items()})
     s = 1j * np.asarray(w, float)[None, :]
     P = max(np.shape(c)[0] if np.ndim(c) else 1 for c in num + den)
     rows = lambda cs, q: [np.broadcast_to(c, (P, 1))[q] if np.ndim(c) else c for c in cs]  # noqa: E731
     out = np.empty((P, s.shape[1]))
-    step = max(1, BLOCK_SAMPLES // s.shape[1])
-    for r in range(0, P, step):
-        q = slice(r, r + step)
+    for q in row_blocks(P, s.shape[1]):
         out[q] = np.abs(horner(rows(num, q), s) / horner(rows(den, q), s))
     return out
 

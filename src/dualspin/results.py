@@ -92,7 +92,7 @@ def mode_table(modes, loop_roots=None, net_roots=None, open_roots=None, eq24_roo
 def _mode_columns(m, root, root_net, root_open, root24) -> dict:
     A = np.abs(m.H)
     A_bar = ix.gain_bar(A, m.coupling)
-    phi = _phase(m.H)
+    phi = ix.loop_phase(m.H)
     rootf = m.s_o.imag
     c = {}
     if m.is_nutation:
@@ -140,14 +140,6 @@ def _mode_columns(m, root, root_net, root_open, root24) -> dict:
         stable = sn.real < -1e-12 * np.abs(sn)
     c["stable"] = stable
     return c
-
-
-def _phase(H) -> np.ndarray:
-    """The loop phase angle(H) in [0, 2 pi), as ``numpy.mod(numpy.angle(H), 2 pi)`` (0 for -0)."""
-    phi = np.array(np.angle(H), float, copy=None)
-    np.add(phi, 2 * np.pi, out=phi, where=phi < 0)
-    phi += 0.0
-    return phi
 
 
 def stability_columns(columns) -> list[str]:

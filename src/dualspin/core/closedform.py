@@ -119,6 +119,15 @@ def tau_gain_limits(coupling, omega, A_bar, phi):
         return k * A_bar / sin_phi, k / (A_bar * sin_phi)
 
 
+def loop_phase(H):
+    """The loop phase phi of H = A e^{j phi} (Eq. 17's angle) in [0, 2 pi): ``numpy.mod(numpy.angle(H),
+    2 pi)`` to the bit (0 for -0), without its division; an array, or a 0-d array for a scalar H."""
+    phi = np.array(np.angle(H), float, copy=None)
+    np.add(phi, 2 * np.pi, out=phi, where=phi < 0)
+    phi += 0.0
+    return phi
+
+
 def phase_stabilizes(phi):
     """Stability rule of Eq. (17): the interaction damps iff 180 deg < phi < 360 deg (phi in rad).
 

@@ -27,11 +27,11 @@ sin of :mod:`math`; never a fused multiply-add or a vectorised libm). From
 in the process) numba compiles the very same functions (``parallel=True``, ``cache=True``,
 ``nogil``); a smaller batch runs them in the interpreter on numpy scalars. IEEE arithmetic rounds
 each operation the same way in both and both call the same C library for exp, cos and sin, so a
-point gives the same bits alone as among 10^8 (tests/test_kernels.py). The one exception is *how* the code runs for a few points: then
-numba is not imported, and ``dualspin analyze`` (N = 1 and 2) keeps its start-up (numba's import
-and its first cached call take 0.4-1 s here, against a budget of 0.8 s for the whole command); a
-design of 40 modes takes about as long interpreted (its loops are O(modes^2) per point), one of
-200 modes 12 CPU-s against 2.7 compiled.
+point gives the same bits alone as among 10^8 (tests/test_kernels.py). The one exception is *how*
+the code runs for a few points: then numba is not imported, and ``dualspin analyze`` (N = 1 and 2)
+keeps its start-up (numba's import and its first cached call take 0.4-1 s here, against a budget
+of 0.8 s for the whole command); a design of 40 modes takes about as long interpreted (its loops
+are O(modes^2) per point), one of 200 modes 12 CPU-s against 2.7 compiled.
 ``DUALSPIN_KERNELS=compiled|python`` forces one way, ``DUALSPIN_KERNELS=numpy`` the old numpy path.
 
 Against the numpy path the results agree to round-off: the closed forms bit for bit but for

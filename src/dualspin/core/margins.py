@@ -264,16 +264,21 @@ def _response(num: list, den: list, delay, Izz, s, delayed=None):
 BLOCK_SAMPLES = 1 << 15  # H of a batch on its grid: this many samples at a time (its temporaries stay in cache)
 
 
+def row_blocks(rows: int, columns: int):
+    """Slices of ``rows`` rows of ``columns`` samples each, :data:`BLOCK_SAMPLES` samples (or one row)
+    at a time: an elementwise evaluation in these blocks gives the values of the whole at once."""
+    step = max(1, BLOCK_SAMPLES // max(columns, 1))
+    return [slice(r, r + step) for r in range(0, rows, step)]
+
+
 def _batch_response(num: list, den: list, delay, Izz, s) -> np.ndarray:
     """H(s) (N, M) of N loops (coefficients, ``delay`` and ``Izz`` (N,) arrays) at the points ``s``
     (M,), as ``_response`` of the whole batch at once (every operation elementwise, the delay
-    factor applied to all rows if any row has one: the same values), in blocks of rows."""
+    factor applied to all rows if any row has one: the same values), in :func:`row_blocks`."""
     N, M = Izz.shape[0], s.size
     out = np.empty((N, M), complex)
-    step = max(1, BLOCK_SAMPLES // max(M, 1))
     delayed = bool(np.any(delay))
-    for r in range(0, N, step):
-        q = slice(r, r + step)
+    for q in row_blocks(N, M):
         out[q] = _response([c[q, None] for c in num], [c[q, None] for c in den], delay[q, None], Izz[q, None],
                            s[None, :], delayed)
     return out
