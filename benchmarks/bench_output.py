@@ -9,7 +9,8 @@ outside: wall seconds, user + system CPU seconds and the peak resident set of th
 * the same to ``--csv s.csv``, and in the same run the same command with the CSV written by the
   per-row formatting the CSV writer used before (``csvformat.csv_rows_per_row``: the baseline);
 * 10^8 closed-form points to Parquet (about 12 GB, written to /dev/null through a symlink named
-  ``.parquet``, unless ``--keep-file``) and its peak memory.
+  ``.parquet``, unless ``--keep-file``) and its peak memory, which must stay under 1 GB (the
+  benchmark fails otherwise; the suite checks the same bound on 10^7 points).
 
 ``--quick`` runs every case 10x (the last 100x) smaller.
 """
@@ -115,8 +116,11 @@ def main(argv=None):
             target.symlink_to(os.devnull)
         closed = [x.format(n=n8) for x in CLOSED]
         print(f"== {n8 * n8:.0e} closed-form points to Parquet ({'a file' if a.keep_file else '/dev/null'})")
-        out |= figures("sweep_closed_form_1e8_parquet" if not a.quick else "sweep_closed_form_1e6_parquet",
-                       measure("--out big.parquet", cli + closed + ["--out", str(target)], 1))
+        big = measure("--out big.parquet", cli + closed + ["--out", str(target)], 1)
+        out |= figures("sweep_closed_form_1e8_parquet" if not a.quick else "sweep_closed_form_1e6_parquet", big)
+        print(f"   peak {big[2]:.0f} MB: {'within' if big[2] < 1024 else 'OVER'} the 1 GB bound")
+        if big[2] >= 1024:      # the bound the suite checks at 10^7 points (tests/test_parquet_output.py)
+            raise SystemExit(f"the {n8 * n8:.0e}-point Parquet sweep peaked at {big[2]:.0f} MB, over 1 GB")
         if a.keep_file:
             print(f"   Parquet {target.stat().st_size / 1e9:.1f} GB")
     return out

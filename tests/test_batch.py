@@ -92,6 +92,35 @@ def test_close_modes_fall_back_and_match_continuation():
         assert r.root[0] == pytest.approx(m.root, rel=1e-9)
 
 
+@pytest.mark.parametrize("model", ["coupled", "eq24"])
+def test_the_continuations_path_tolerance_gives_the_roots_of_a_tight_one(model, monkeypatch):
+    """The continuation's corrector stops at a Newton step of PATH_TOL (1e-10) before the last step
+    (where it stops at 1e-13): the roots and their ok flags are those of 1e-13 on every step, to
+    round-off, across a crossing of two modes (32, 128 and 512 steps), with fewer evaluations of Phi."""
+    from dualspin.core import solve
+
+    d = load_example("paper_pointing")
+    d2 = design_from_dict(d.raw | {"flex_modes": [
+        {"frequency": "15.547 Hz", "effective_inertia": "2 slug*ft**2", "zeta": 0.002},
+        {"frequency": "15.5 Hz", "effective_inertia": "1.5 slug*ft**2", "zeta": 0.003}]})
+    b = make_batch(d2, {"flex_modes.1.frequency": np.linspace(15.3, 15.8, 25)})
+    modes = closed_forms(b)
+    calls = []
+    real = solve.characteristic
+    monkeypatch.setattr(solve, "characteristic", lambda *a, **k: calls.append(1) or real(*a, **k))
+    out, evaluations = {}, {}
+    for tol in (1e-10, 1e-13):
+        monkeypatch.setattr(solve, "PATH_TOL", tol)
+        calls.clear()
+        out[tol] = [solve.continuation(b, solve._start(b, m, model, False), model, False, steps)
+                    for m in modes for steps in (32, 128, 512)]
+        evaluations[tol] = len(calls)
+    for (a, oka), (t, okt) in zip(out[1e-10], out[1e-13]):
+        assert np.array_equal(oka, okt) and oka.sum() >= 20
+        np.testing.assert_allclose(a[oka], t[okt], rtol=1e-13)
+    assert evaluations[1e-10] < 0.95 * evaluations[1e-13], evaluations
+
+
 def test_batch_with_delay_matches_scalar_exact_root():
     raw = set_path(load_example("paper_despin").raw, "controller.stages",
                    load_example("paper_despin").raw["controller"]["stages"] + [{"type": "delay", "time": "0.2 s"}])
@@ -124,10 +153,8 @@ def test_non_physical_points_are_reported_by_key():
 
 def test_closed_form_summary_sweep_streams_in_bounded_memory():
     """A summary-only sweep of 10^7 points (no output file) peaks under 512 MB (about 230 MB): kept
-    whole, its 23 float columns alone would take 1.8 GB. The 10^8-point sweep's summary and its 1 GB
-    bound are checked on the same pipeline with the Parquet writer added
-    (``test_parquet_output.test_1e8_point_closed_form_sweep_to_parquet_stays_within_1_GB``, one run
-    for both)."""
+    whole, its 23 float columns alone would take 1.8 GB. The same sweep with the Parquet writer added
+    is ``test_parquet_output.test_1e7_point_closed_form_sweep_to_parquet_streams_within_1_GB``."""
     rc, stdout, stderr, peak_kb = run_with_peak("sweep", "paper_despin",
                                                 "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
                                                 "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:1000")

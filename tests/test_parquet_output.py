@@ -432,23 +432,27 @@ def test_every_column_has_metadata():
 # -- scale ------------------------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_1e8_point_closed_form_sweep_to_parquet_stays_within_1_GB(tmp_path):
-    """10^8 points streamed row group by row group: the command's peak RSS stays under 1 GB. The file
-    (about 12 GB) goes to /dev/null through a symlink named .parquet, written in place like any device,
-    so the test exercises the whole writer (encoding, compression, the file's writes) but not the disk.
-    The command runs under a small parent of its own, whose RUSAGE_CHILDREN is the command's alone.
+def test_1e7_point_closed_form_sweep_to_parquet_streams_within_1_GB(tmp_path):
+    """10^7 points streamed row group by row group: the command's peak RSS stays under 1 GB. Their 23
+    float64 columns alone are 1.8 GB (the file, snappy-compressed, 1.3 GB), so a writer that kept the
+    points, or their encoded pages, until the end could not pass; the peak does not grow with the
+    number of points beyond that (a row group at a time), which is why 10^7 tells as much as 10^8. The
+    10^8-point run (12 GB; about 40 s on 2 cores) and its peak are figures of
+    ``benchmarks/bench_output.py`` (``make bench``), not of the suite. The file goes to /dev/null
+    through a symlink named .parquet, written in place like any device, so the test exercises the
+    whole writer (encoding, compression, the file's writes) but not the disk. The command runs under
+    a small parent of its own, whose RUSAGE_CHILDREN is the command's alone.
 
-    The run is also the suite's 10^8-point summary sweep: ``--out`` adds the writer to the pipeline of
-    a summary-only sweep (the same chunks, summary and boundary finder; the same stdout), so its
-    summary is checked here, and the summary-only command at 10^7 points in
-    ``test_batch.test_closed_form_summary_sweep_streams_in_bounded_memory``."""
+    ``--out`` adds the writer to the pipeline of a summary-only sweep (the same chunks, summary and
+    boundary finder; the same stdout), so the streamed summary is checked here too, and the
+    summary-only command in ``test_batch.test_closed_form_summary_sweep_streams_in_bounded_memory``."""
     link = tmp_path / "s.parquet"
     link.symlink_to(os.devnull)
     rc, stdout, stderr, peak_kb = run_with_peak("sweep", "paper_despin",
                                                 "--vary", "vehicle.spin_rate=20rpm:120rpm:10000",
-                                                "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:10000",
-                                                "--out", link, timeout=1200)
+                                                "--vary", "vehicle.Ixz_payload=5slug*ft**2:50slug*ft**2:1000",
+                                                "--out", link, timeout=600)
     assert rc == 0, stderr
-    assert "100000000 points" in stdout
+    assert "10000000 points" in stdout
     assert peak_kb < 1024 * 1024, f"peak RSS {peak_kb / 1024:.0f} MB"
     assert math.isfinite(float(stdout.split("nutation.tau_closed_form_s: ")[1].split(" ..")[0]))

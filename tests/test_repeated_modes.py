@@ -155,3 +155,59 @@ def test_any_number_of_modes(n_modes):
     assert all(_is_eigenvalue(z, eig, 1e-7) for z in roots)
     assert len({round(z.imag, 6) for z in roots}) == n_modes      # each mode its own root
     assert a.loop.to_dict()["closed_loop_stable"] == all(m.stable for m in a.flex_modes)
+
+
+def _slopes_by_eigenvalues(d, roots, step=1e-3):
+    """d(-Re s)/d(ln K) of each root from the closed-loop eigenvalues at K (1 -+ step): the
+    eigenvalue nearest each design root at both gains (an eigenvalue problem, not Phi's Newton)."""
+    from dataclasses import replace
+
+    from dualspin.core.solve import closed_loop_eigenvalues
+    from dualspin.params import one_point
+
+    b = one_point(d.vehicle, d.controller)
+    two = b.take(np.array([0, 0]))
+    two = replace(two, num=[np.asarray(x) * np.array([1 - step, 1 + step]) for x in two.num])
+    lam = closed_loop_eigenvalues(two, passive=two.has_passive)
+    out = []
+    for s in roots:
+        z = [lam[i][np.argmin(np.abs(lam[i] - s))] for i in (0, 1)]
+        out.append(-(z[1].real - z[0].real) / np.log((1 + step) / (1 - step)))
+    return out
+
+
+def _analyzed_slopes(d, monkeypatch):
+    """The analysis of ``d`` and the gain slopes it used (``analysis.gain_slopes``' return)."""
+    from dualspin import analysis
+
+    seen = []
+    real = analysis.gain_slopes
+    monkeypatch.setattr(analysis, "gain_slopes", lambda *a, **k: seen.append(real(*a, **k)) or seen[-1])
+    a = dualspin.analyze(d.vehicle, d.controller)
+    return a, seen[0]
+
+
+@pytest.mark.parametrize("rel", [1e-5, 1e-3, 3e-2])
+def test_gain_slopes_follow_each_modes_own_root(rel, monkeypatch):
+    """Two modes near one frequency: each slope of the exact root locus (followed from the design
+    root by Newton at K (1 -+ 1e-3)) is that of the mode's own closed-loop eigenvalue, and equals
+    the slope from both gains solved from the start (closed forms, continuation)."""
+    from dualspin.analysis import GAIN_STEP, gain_slopes
+    from dualspin.params import one_point
+
+    d = _design([15.547, 15.547 * (1 + rel)], zetas=[0.002, 0.003])
+    a, slopes = _analyzed_slopes(d, monkeypatch)
+    want = _slopes_by_eigenvalues(d, _roots(a), GAIN_STEP)
+    scratch = gain_slopes(one_point(d.vehicle, d.controller))     # without the roots: from the start
+    assert len(slopes) == len(want) == len(scratch) == 2
+    assert slopes == pytest.approx(want, rel=1e-4, abs=1e-12)
+    assert scratch == pytest.approx(want, rel=1e-4, abs=1e-12)
+    assert all(abs(x) > 1e-6 for x in want)                   # slopes that say something
+
+
+def test_an_uncoupled_member_of_a_repeated_pair_has_no_gain_slope(monkeypatch):
+    """Its root is the uncoupled root at every gain: slope 0, and no advice about the gain."""
+    a, slopes = _analyzed_slopes(_design([15.547, 15.547], zetas=[0.002, 0.002]), monkeypatch)
+    k = [i for i, m in enumerate(a.flex_modes) if m.data["rho"] == 0][0]
+    assert slopes[k] == 0.0 and slopes[1 - k] != 0.0
+    assert not any("ln K" in x for x in a.flex_modes[k].verdict["advice"])

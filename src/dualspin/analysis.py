@@ -694,18 +694,42 @@ def _nutation_dampers(d: dict, v: DualSpinVehicle, fl: dict) -> None:
                   "dampers' coupling (core.floquet)"}
 
 
-def gain_slopes(b, step: float = GAIN_STEP) -> list[float]:
-    """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain (central difference
-    on the one solver, the loop gain scaled by 1 -+ ``step``). With passive damping only the net
-    roots are solved (``evaluate_batch(net_only=True)``, the same roots); without, the net root is
-    the loop's."""
+def gain_slopes(b, step: float = GAIN_STEP, roots=None, fixed=None) -> list[float]:
+    """d(net decay rate)/d(ln gain) of every mode's exact root at the design gain: a central
+    difference, the loop gain scaled by 1 -+ ``step``.
+
+    With ``roots`` (the design's exact net roots, :class:`~dualspin.core.solve.RootArrays` of one
+    point, as :func:`analyze` has them) the two roots are followed along the root locus from the
+    design's own root, by Newton on the characteristic function at each gain: the slope is that of
+    the mode's own root, whatever the modes around it, and no gain needs the continuation in the
+    coupling that a mode beside another of nearly its frequency takes. A mode of ``fixed`` (uncoupled,
+    rho = 0: its root is the uncoupled root at every gain) has slope 0. Where a Newton does not
+    converge, or ends farther from the design root than a quarter of the distance to the nearest
+    other closed-loop root, and without ``roots`` or with rotor dampers (whose net roots are Floquet
+    exponents), both gains are solved from the start (``evaluate_batch(net_only=True)`` with passive
+    damping, the same solver; without, the net root is the loop's)."""
     two = b.take(np.array([0, 0]))
     k = np.array([1.0 - step, 1.0 + step])
     two = replace(two, num=[np.asarray(x) * k for x in two.num])
+    dl = math.log((1 + step) / (1 - step))
+    out = [None] * (len(roots) if roots is not None else 0)
+    if roots is not None and not (b.plant.nutation and b.plant.has_rotor_damper):
+        for i, r in enumerate(roots):
+            s0 = complex(r.root[0])
+            if fixed is not None and fixed[i]:
+                out[i] = 0.0
+                continue
+            z, conv = solve.newton(two, np.array([s0, s0]), "coupled", bool(two.has_passive))
+            sep = float(r.separation[0]) if r.separation is not None else 1.0
+            reach = 0.25 * min(sep, 1.0) * abs(s0)
+            if np.all(conv) and np.all(np.abs(z - s0) < reach):
+                out[i] = float(-(z[1].real - z[0].real) / dl)
+    if all(x is not None for x in out) and roots is not None:
+        return out
     cols, _ = evaluate_batch(two, net_only=bool(two.has_passive))
     names = [c[:-len(".net_root_re")] for c in cols if c.endswith(".net_root_re")]
-    dl = math.log((1 + step) / (1 - step))
-    return [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]
+    full = [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]
+    return [x if x is not None else y for x, y in zip(out, full)] if roots is not None else full
 
 
 def analyze(vehicle: DualSpinVehicle, controller, name: str = "", *, motor=None,
@@ -769,8 +793,9 @@ def analyze(vehicle: DualSpinVehicle, controller, name: str = "", *, motor=None,
     eig = solve.closed_loop_eigenvalues(b, passive=True) if b.has_passive else eig_loop
     fl: dict = {}
     cols, (loop, net) = evaluate_batch(b, exact=True, eq24=True, eigenvalues=(eig_loop, eig), floquet=fl)
-    slopes = gain_slopes(b)
     names = [r.name for r in loop]
+    slopes = gain_slopes(b, roots=net if net is not None else loop,
+                         fixed=[float(cols[f"{nm}.{'r' if nm == 'nutation' else 'rho'}"][0]) == 0 for nm in names])
     passive = " and ".join(x for x, on in (("passive damping", v.passive is not None),
                                            ("dampers" if len(v.dampers) > 1 else "damper", bool(v.dampers)))
                            if on) or "passive damping"

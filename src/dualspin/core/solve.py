@@ -260,9 +260,18 @@ def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6):
             - characteristic(b, s, eps - de, model, passive, derivative=False)) / (2 * de)
 
 
+PATH_TOL = 1e-10      # Newton's stopping step on the continuation's way, relative (the last step: 1e-13)
+
+
 def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
     """Vectorised continuation in the coupling eps: 0 -> 1 in ``steps`` fixed steps,
-    tangent predictor and Newton corrector; returns (roots, ok mask)."""
+    tangent predictor and Newton corrector; returns (roots, ok mask).
+
+    The corrector of each step before the last stops at a Newton step of :data:`PATH_TOL` relative
+    (Newton converges quadratically: after that step the point is within about its square, 1e-20,
+    of the path), the last one at :func:`newton`'s 1e-13 like every exact root: the iteration that
+    only confirmed convergence is saved on the way (about a tenth of the evaluations of Phi), and the roots
+    are those of 1e-13 throughout to round-off (tests/test_batch.py)."""
     s = np.array(s_start, complex)
     ok = np.ones(s.shape, bool)
     h = 1.0 / steps
@@ -271,7 +280,8 @@ def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
         f = characteristic(b, s, eps, model, passive)
         with np.errstate(all="ignore"):
             pred = s - h * _eps_derivative(b, s, eps, model, passive) / f.d
-        new, conv = newton(b, pred, model, passive, eps + h, maxiter=20)
+        new, conv = newton(b, pred, model, passive, eps + h, maxiter=20,
+                           tol=PATH_TOL if k < steps - 1 else 1e-13)
         with np.errstate(invalid="ignore"):
             small = np.abs(new - pred) <= 0.3 * np.abs(new - s) + 1e-10 * np.abs(s)
         ok &= conv & small
