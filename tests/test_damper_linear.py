@@ -399,3 +399,24 @@ def test_cli_sweep_varies_damper_stiffness(tmp_path):
     di = design(damper() | {"stiffness": 30.0})
     assert pts[2]["nutation.tau_net_exact_s"] == pytest.approx(
         analyze(di.vehicle, di.controller).nutation.tau_net_exact, rel=1e-9)
+
+
+@pytest.mark.parametrize("index", range(6))
+def test_the_coupled_phi_is_linear_in_the_coupling(index):
+    """The continuation's tangent reads dPhi/deps as Phi(s; eps + 1) - Phi(s; eps): the coupled
+    model's Phi is linear in eps, in the dipole form and in the polynomial matrix of a damper with
+    its dissipation (a generated damper vehicle and a generated vehicle with flexible modes and
+    passive damping), at points s off and near the roots."""
+    from .vehicles import damper_config, random_config
+
+    for cfg, passive in ((damper_config(index), True), (random_config(index), True), (random_config(index), False)):
+        b = one_point(*(lambda d: (d.vehicle, d.controller))(design_from_dict(cfg)))
+        rng = np.random.default_rng(index)
+        s = np.concatenate([rng.normal(0, 1, 4) + 1j * rng.uniform(0.1, 60, 4), [0.01 + 2.7j, -0.3 + 20j]])
+        bb = b.take(np.zeros(s.size, int))
+        phi = {e: characteristic(bb, s, e, "coupled", passive, derivative=False) for e in (0.0, 0.3, 0.7, 1.0)}
+        scale = np.maximum.reduce([np.abs(v) for v in phi.values()])
+        for e in (0.3, 0.7):
+            np.testing.assert_allclose((phi[e] - ((1 - e) * phi[0.0] + e * phi[1.0])) / scale, 0, atol=1e-12)
+    assert uses_matrix(one_point(*(lambda d: (d.vehicle, d.controller))(design_from_dict(damper_config(index)))),
+                       "coupled", True)

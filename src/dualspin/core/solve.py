@@ -254,8 +254,13 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
     return (s, conv, its) if return_iterations else (s, conv)
 
 
-def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6):
-    """dPhi/deps by central differences (Phi is polynomial in eps)."""
+def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6, at=None):
+    """dPhi/deps at ``s``. The coupled model's Phi is linear in eps (:mod:`~dualspin.core.charfn`:
+    each coupling enters the dipoles' S, or the polynomial matrix's determinant, once): with its value
+    ``at`` eps given, Phi(s; eps + 1) - Phi(s; eps) is the derivative, one evaluation and no small
+    step's cancellation. Otherwise (the Eq. 24 plant, a polynomial in eps) central differences."""
+    if model == "coupled" and at is not None:
+        return characteristic(b, s, eps + 1.0, model, passive, derivative=False) - at
     return (characteristic(b, s, eps + de, model, passive, derivative=False)
             - characteristic(b, s, eps - de, model, passive, derivative=False)) / (2 * de)
 
@@ -279,7 +284,7 @@ def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
         eps = k * h
         f = characteristic(b, s, eps, model, passive)
         with np.errstate(all="ignore"):
-            pred = s - h * _eps_derivative(b, s, eps, model, passive) / f.d
+            pred = s - h * _eps_derivative(b, s, eps, model, passive, at=f.v) / f.d
         new, conv = newton(b, pred, model, passive, eps + h, maxiter=20,
                            tol=PATH_TOL if k < steps - 1 else 1e-13)
         with np.errstate(invalid="ignore"):
@@ -302,7 +307,7 @@ def adaptive_continuation(one: Batch, s0: complex, model="coupled", passive=Fals
         z = np.array([s])
         f = characteristic(one, z, eps, model, passive)
         with np.errstate(all="ignore"):
-            t = -_eps_derivative(one, z, eps, model, passive)[0] / f.d[0]
+            t = -_eps_derivative(one, z, eps, model, passive, at=f.v)[0] / f.d[0]
         pred = s + h * (t if np.isfinite(t) else 0.0)
         new, conv, its = newton(one, np.array([pred]), model, passive, eps + h, maxiter=40,
                                 return_iterations=True)
