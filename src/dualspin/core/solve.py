@@ -224,13 +224,18 @@ def repeated_modes(b: Batch, tol: float = REPEATED) -> tuple[Batch, np.ndarray]:
 # --- Newton and continuation -------------------------------------------------------------------
 
 def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, tol=1e-13,
-           return_iterations=False):
-    """Vectorised Newton on Phi from ``s0``; returns (roots, converged mask[, iterations])."""
+           return_iterations=False, return_last=False):
+    """Vectorised Newton on Phi from ``s0``; returns (roots, converged mask[, iterations][, last]).
+
+    ``return_last``: also each point's last evaluation, ``(z, Phi(z), Phi'(z))`` with z the iterate
+    it was made at (the root less the last Newton step)."""
     s = np.array(s0, complex)
     conv = np.zeros(s.shape, bool)
     active = np.ones(s.shape, bool)
     its = np.zeros(s.shape, int)
     sub, idx = b, np.arange(s.size)
+    if return_last:
+        last = (s.copy(), np.zeros_like(s), np.zeros_like(s))
     for _ in range(maxiter):
         if active.sum() < 0.5 * idx.size:
             keep = active[idx]
@@ -240,6 +245,10 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
         if idx.size == 0:
             break
         f = characteristic(sub, s[idx], eps_, model, passive)
+        if return_last:
+            at = idx[active[idx]]
+            on = active[idx]
+            last[0][at], last[1][at], last[2][at] = s[at], f.v[on], f.d[on]
         with np.errstate(all="ignore"):
             ds = f.v / f.d
         s[idx] -= np.where(active[idx], ds, 0)
@@ -251,7 +260,8 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
         active[idx[done | bad]] = False
         if not active.any():
             break
-    return (s, conv, its) if return_iterations else (s, conv)
+    out = (s, conv) + ((its,) if return_iterations else ()) + ((last,) if return_last else ())
+    return out
 
 
 def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6, at=None):
@@ -276,17 +286,20 @@ def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
     (Newton converges quadratically: after that step the point is within about its square, 1e-20,
     of the path), the last one at :func:`newton`'s 1e-13 like every exact root: the iteration that
     only confirmed convergence is saved on the way (about a tenth of the evaluations of Phi), and the roots
-    are those of 1e-13 throughout to round-off (tests/test_batch.py)."""
+    are those of 1e-13 throughout to round-off (tests/test_batch.py). The tangent of each step is
+    taken where the corrector evaluated Phi last (its last iterate, within that Newton step of the
+    path point): no evaluation of its own."""
     s = np.array(s_start, complex)
     ok = np.ones(s.shape, bool)
     h = 1.0 / steps
+    f = characteristic(b, s, 0.0, model, passive)
+    z, fv, fd = s, f.v, f.d          # where the tangent is taken: the start, then each corrector's last iterate
     for k in range(steps):
         eps = k * h
-        f = characteristic(b, s, eps, model, passive)
         with np.errstate(all="ignore"):
-            pred = s - h * _eps_derivative(b, s, eps, model, passive, at=f.v) / f.d
-        new, conv = newton(b, pred, model, passive, eps + h, maxiter=20,
-                           tol=PATH_TOL if k < steps - 1 else 1e-13)
+            pred = s - h * _eps_derivative(b, z, eps, model, passive, at=fv) / fd
+        new, conv, (z, fv, fd) = newton(b, pred, model, passive, eps + h, maxiter=20,
+                                        tol=PATH_TOL if k < steps - 1 else 1e-13, return_last=True)
         with np.errstate(invalid="ignore"):
             small = np.abs(new - pred) <= 0.3 * np.abs(new - s) + 1e-10 * np.abs(s)
         ok &= conv & small
