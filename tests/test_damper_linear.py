@@ -410,7 +410,8 @@ def test_the_coupled_phi_is_linear_in_the_coupling(index):
     from .vehicles import damper_config, random_config
 
     for cfg, passive in ((damper_config(index), True), (random_config(index), True), (random_config(index), False)):
-        b = one_point(*(lambda d: (d.vehicle, d.controller))(design_from_dict(cfg)))
+        d = design_from_dict(cfg)
+        b = one_point(d.vehicle, d.controller)
         rng = np.random.default_rng(index)
         s = np.concatenate([rng.normal(0, 1, 4) + 1j * rng.uniform(0.1, 60, 4), [0.01 + 2.7j, -0.3 + 20j]])
         bb = b.take(np.zeros(s.size, int))
@@ -418,5 +419,5 @@ def test_the_coupled_phi_is_linear_in_the_coupling(index):
         scale = np.maximum.reduce([np.abs(v) for v in phi.values()])
         for e in (0.3, 0.7):
             np.testing.assert_allclose((phi[e] - ((1 - e) * phi[0.0] + e * phi[1.0])) / scale, 0, atol=1e-12)
-    assert uses_matrix(one_point(*(lambda d: (d.vehicle, d.controller))(design_from_dict(damper_config(index)))),
-                       "coupled", True)
+    d = design_from_dict(damper_config(index))
+    assert uses_matrix(one_point(d.vehicle, d.controller), "coupled", True)      # the matrix path was tried

@@ -712,24 +712,26 @@ def gain_slopes(b, step: float = GAIN_STEP, roots=None, fixed=None) -> list[floa
     k = np.array([1.0 - step, 1.0 + step])
     two = replace(two, num=[np.asarray(x) * k for x in two.num])
     dl = math.log((1 + step) / (1 - step))
-    out = [None] * (len(roots) if roots is not None else 0)
+    out = None
     if roots is not None and not (b.plant.nutation and b.plant.has_rotor_damper):
-        for i, r in enumerate(roots):
-            s0 = complex(r.root[0])
-            if fixed is not None and fixed[i]:
-                out[i] = 0.0
-                continue
-            z, conv = solve.newton(two, np.array([s0, s0]), "coupled", bool(two.has_passive))
-            sep = float(r.separation[0]) if r.separation is not None else 1.0
-            reach = 0.25 * min(sep, 1.0) * abs(s0)
-            if np.all(conv) and np.all(np.abs(z - s0) < reach):
-                out[i] = float(-(z[1].real - z[0].real) / dl)
-    if all(x is not None for x in out) and roots is not None:
-        return out
+        fixed = np.zeros(len(roots), bool) if fixed is None else np.asarray(fixed, bool)
+        s0 = np.array([complex(r.root[0]) for r in roots])
+        sep = np.array([1.0 if r.separation is None else float(r.separation[0]) for r in roots])
+        free = np.nonzero(~fixed)[0]                     # every free mode at both gains, one Newton
+        z, conv = solve.newton(two.take(np.tile([0, 1], free.size)), np.repeat(s0[free], 2), "coupled",
+                               bool(two.has_passive))
+        z, conv = z.reshape(-1, 2), conv.reshape(-1, 2)
+        reach = 0.25 * np.minimum(sep[free], 1.0) * np.abs(s0[free])
+        good = conv.all(axis=1) & (np.abs(z - s0[free, None]) < reach[:, None]).all(axis=1)
+        out = [0.0] * len(roots)
+        for j, i in enumerate(free):
+            out[i] = float(-(z[j, 1].real - z[j, 0].real) / dl) if good[j] else None
+        if None not in out:
+            return out
     cols, _ = evaluate_batch(two, net_only=bool(two.has_passive))
     names = [c[:-len(".net_root_re")] for c in cols if c.endswith(".net_root_re")]
     full = [float(-(cols[f"{n}.net_root_re"][1] - cols[f"{n}.net_root_re"][0]) / dl) for n in names]
-    return [x if x is not None else y for x, y in zip(out, full)] if roots is not None else full
+    return full if out is None else [y if x is None else x for x, y in zip(out, full)]
 
 
 def analyze(vehicle: DualSpinVehicle, controller, name: str = "", *, motor=None,

@@ -246,8 +246,8 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
             break
         f = characteristic(sub, s[idx], eps_, model, passive)
         if return_last:
-            at = idx[active[idx]]
             on = active[idx]
+            at = idx[on]
             last[0][at], last[1][at], last[2][at] = s[at], f.v[on], f.d[on]
         with np.errstate(all="ignore"):
             ds = f.v / f.d
@@ -260,8 +260,7 @@ def newton(b: Batch, s0, model="coupled", passive=False, eps=1.0, maxiter=30, to
         active[idx[done | bad]] = False
         if not active.any():
             break
-    out = (s, conv) + ((its,) if return_iterations else ()) + ((last,) if return_last else ())
-    return out
+    return (s, conv) + ((its,) if return_iterations else ()) + ((last,) if return_last else ())
 
 
 def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6, at=None):
