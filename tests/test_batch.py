@@ -93,11 +93,14 @@ def test_close_modes_fall_back_and_match_continuation():
 
 
 @pytest.mark.parametrize("model", ["coupled", "eq24"])
-def test_the_continuations_path_tolerance_gives_the_roots_of_a_tight_one(model, monkeypatch):
+@pytest.mark.parametrize("kernel", [False, True], ids=["numpy", "kernel"])
+def test_the_continuations_path_tolerance_gives_the_roots_of_a_tight_one(model, kernel, monkeypatch):
     """The continuation's corrector stops at a Newton step of PATH_TOL (1e-10) before the last step
     (where it stops at 1e-13): the roots and their ok flags are those of 1e-13 on every step, to
-    round-off, across a crossing of two modes (32, 128 and 512 steps), with fewer evaluations of Phi."""
-    from dualspin.core import solve
+    round-off, across a crossing of two modes (32, 128 and 512 steps), with fewer evaluations of Phi;
+    in the numpy steps (evaluations counted by a wrapper of Phi) and in the fused kernel (which
+    counts its own)."""
+    from dualspin.core import kernels, solve
 
     d = load_example("paper_pointing")
     d2 = design_from_dict(d.raw | {"flex_modes": [
@@ -112,9 +115,16 @@ def test_the_continuations_path_tolerance_gives_the_roots_of_a_tight_one(model, 
     for tol in (1e-10, 1e-13):
         monkeypatch.setattr(solve, "PATH_TOL", tol)
         calls.clear()
-        out[tol] = [solve.continuation(b, solve._start(b, m, model, False), model, False, steps)
-                    for m in modes for steps in (32, 128, 512)]
-        evaluations[tol] = len(calls)
+        if kernel:
+            runs = [kernels.continuation_points(kernels.pack(b), solve._start(b, m, model, False), False, model,
+                                                steps, solve.PATH_TOL) for m in modes for steps in (32, 128, 512)]
+            out[tol] = [r[:2] for r in runs]
+            evaluations[tol] = sum(int(r[2].sum()) for r in runs)
+            assert not calls
+        else:
+            out[tol] = [solve.continuation(b, solve._start(b, m, model, False), model, False, steps, kernel=False)
+                        for m in modes for steps in (32, 128, 512)]
+            evaluations[tol] = len(calls)
     for (a, oka), (t, okt) in zip(out[1e-10], out[1e-13]):
         assert np.array_equal(oka, okt) and oka.sum() >= 20
         np.testing.assert_allclose(a[oka], t[okt], rtol=1e-13)

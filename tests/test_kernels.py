@@ -172,6 +172,74 @@ def test_interpreted_and_compiled_kernels_give_the_same_bits():
                 c = kernels.newton_mode(pk, k, py["seed"], py["uncoupled"], py["coupling"], passive, model,
                                         prefer="compiled")
                 assert _same_bits(a[0], c[0]) and _same_bits(a[1], c[1]), (k, passive, model)
+                a = kernels.continuation_points(pk, py["uncoupled"], passive, model, prefer="python")
+                c = kernels.continuation_points(pk, py["uncoupled"], passive, model, prefer="compiled")
+                assert all(_same_bits(x, y) for x, y in zip(a, c)), ("continuation", k, passive, model)
+
+
+@pytest.mark.parametrize("name", ["dual_modes_passive", "dual_modes_delay", "pointing"])
+def test_continuation_kernel_takes_the_numpy_steps(name):
+    """The fused continuation (solve.continuation's default) against its numpy steps
+    (``kernel=False``) from every mode's start, both models, with and without the passive
+    dissipation, 32 and 128 steps: the same ok flags and the same roots to round-off."""
+    from dualspin.core import solve
+
+    d, values = CASES[name]
+    b = make_batch(d, {k: v[:60] for k, v in values.items()})
+    modes = closed_forms(b)
+    checked = 0
+    for m in modes:
+        for model in ("coupled", "eq24"):
+            for passive in (False, True):
+                start = solve._start(b, m, model, passive)
+                for steps in (32, 128):
+                    fast, ok = solve.continuation(b, start, model, passive, steps)
+                    ref, ok_ref = solve.continuation(b, start, model, passive, steps, kernel=False)
+                    np.testing.assert_array_equal(ok, ok_ref)
+                    assert _rel(fast[ok], ref[ok]) <= 1e-12, (m.name, model, passive, steps)
+                    checked += int(ok.sum())
+    assert checked > 0.9 * 2 * 2 * 2 * len(modes) * 60
+
+
+_TIER_UP = """
+import numpy as np
+from dualspin import load_example
+from dualspin.config import design_from_dict
+from dualspin.params import make_batch
+from dualspin.core import kernels, solve
+d = load_example("paper_pointing")
+d = design_from_dict(d.raw | {"flex_modes": [
+    {"frequency": "15.547 Hz", "effective_inertia": "2 slug*ft**2", "zeta": 0.002},
+    {"frequency": "15.5 Hz", "effective_inertia": "1.5 slug*ft**2", "zeta": 0.003}]})
+b = make_batch(d, n=1)
+m = solve.closed_forms(b)[0]
+pk, start = kernels.pack(b), solve._start(b, m, "coupled", False)
+kernels.TIER_UP_EVALUATIONS = 1000
+first = kernels.continuation_points(pk, start, steps=32)
+assert kernels.backend(1) == "python" and not kernels.compiled_loaded()
+runs = 1
+while not kernels.compiled_loaded() and runs < 100:
+    again = kernels.continuation_points(pk, start, steps=32)
+    assert all(np.array_equal(x, y) for x, y in zip(first, again))
+    runs += 1
+assert kernels.compiled_loaded() and kernels.backend(1) == "compiled", runs
+last = kernels.continuation_points(pk, start, steps=32)
+assert all(x.tobytes() == y.tobytes() for x, y in zip(first, last))
+assert first[1][0], "the path is ok"
+print(runs, int(first[2][0]))
+"""
+
+
+def test_a_process_of_many_small_continuations_loads_the_compiled_kernels():
+    """Small batches run interpreted until the process has spent TIER_UP_EVALUATIONS evaluations of
+    Phi on continuations; then the compiled kernels (numba's cache, warm in the suite) take over,
+    with the same bits."""
+    assert kernels.is_cached()
+    p = subprocess.run([sys.executable, "-c", _TIER_UP], capture_output=True, text=True, timeout=300,
+                       env={k: v for k, v in os.environ.items() if k != "DUALSPIN_KERNELS"})
+    assert p.returncode == 0, p.stderr
+    runs, evaluations = map(int, p.stdout.split())
+    assert runs == -(-1000 // evaluations) + 1 and 32 < evaluations < 400, p.stdout
 
 
 def test_small_batches_run_interpreted_and_analyze_never_imports_numba():

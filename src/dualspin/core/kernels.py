@@ -11,10 +11,14 @@ points, what :func:`dualspin.core.solve.closed_forms` and the ordinary-point New
   derivative by hand: Horner with derivative for N_G and D_G, the dipoles' W, S and derivatives
   by prefix and suffix products, no division) and the checks that send a doubtful point to the
   fallback (not converged, farther from the seed than the first-order shift, lost the mode's
-  frequency).
+  frequency);
+* :func:`continuation_kernel`: the fallback's fixed-step continuation in the coupling from each
+  point's root at eps = 0 (:func:`dualspin.core.solve.continuation`, step for step), by the same
+  Phi: some hundred evaluations per point, which in numpy cost an array operation each (about
+  25 ms a path for one point, against well under 1 ms here compiled).
 
-Which points are doubtful, and the fallback itself (continuation, eigenvalues), stay in numpy in
-:mod:`dualspin.core.solve`: only ordinary points are finished here. The polynomial-matrix plant (a
+Which points are doubtful, the eigenvalues that confirm a path's end and the last resort of
+adaptive steps stay in numpy in :mod:`dualspin.core.solve`. The polynomial-matrix plant (a
 payload damper with the passive dissipation) is not a product of dipoles and stays in numpy too.
 The loops run over blocks of :data:`BLOCK` points (``prange`` over the blocks), each block in two
 passes (closed forms) or its points' Newton steps in lock-step, so that the points' chains of
@@ -31,7 +35,11 @@ point gives the same bits alone as among 10^8 (tests/test_kernels.py). The one e
 the code runs for a few points: then numba is not imported, and ``dualspin analyze`` (N = 1 and 2)
 keeps its start-up (numba's import and its first cached call take 0.4-1 s here, against a budget
 of 0.8 s for the whole command); a design of 40 modes takes about as long interpreted (its loops
-are O(modes^2) per point), one of 200 modes 12 CPU-s against 2.7 compiled.
+are O(modes^2) per point), one of 200 modes 12 CPU-s against 2.7 compiled. A process that keeps
+running small batches through the fallback's continuations (a script analysing thousands of
+designs one by one) loads the compiled kernels once it has spent about a second on them
+interpreted (:data:`TIER_UP_EVALUATIONS`), if numba's cache holds them: a path of 32 steps costs
+about 9 ms interpreted and 20 us compiled.
 ``DUALSPIN_KERNELS=compiled|python`` forces one way, ``DUALSPIN_KERNELS=numpy`` the old numpy path.
 
 Against the numpy path the results agree to round-off: the closed forms bit for bit but for
@@ -64,6 +72,8 @@ BLOCK = 256                 # points per block of the parallel loop (one scratch
 COMPILED_MIN_POINTS = 16    # smaller batches run the same functions interpreted (no numba import),
 COMPILED_MIN_MODES = 40     # but for a design of this many modes: its interpreted loops (O(modes) per
                             # evaluation of Phi, for each mode) then cost more than loading the compiled ones
+TIER_UP_EVALUATIONS = 15_000  # evaluations of Phi a process runs interpreted in continuations (about 1 s)
+                              # before it loads the compiled kernels from numba's cache (0.3-0.5 s, once)
 SERIAL_MAX_POINTS = 2 * BLOCK   # up to two blocks run on one thread: waking the others costs more than
                                 # they save (0.4 ms against 3.5-5.6 ms per 1-point table on a busy machine)
 
@@ -549,10 +559,77 @@ def newton_kernel(n, mode, nut, passive, model, eps, maxiter, tol, checks, force
             root_o[i] = complex(sr, si)
 
 
+def _phi_at(i, sr, si, eps, model, izz, T, num, den, dp, nd, ev, pre, suf):
+    """:func:`_phi` as a call of its own (compiled once, not inlined): the continuation evaluates Phi
+    at five places, and five inlined copies of it took numba minutes to compile."""
+    return _phi(i, sr, si, eps, model, izz, T, num, den, dp, nd, ev, pre, suf)
+
+
+def continuation_kernel(n, nut, passive, model, steps, path_tol, tol, de, Izz, Ixx, Iyy, Ixz, h, sigma, delta2,
+                        zeta, omega_f, num, den, delay, start, root_o, ok_o, evals_o):
+    """Continuation in the coupling eps from ``start`` (each point's root at eps = 0) to eps = 1 in
+    ``steps`` fixed steps at every point (:func:`dualspin.core.solve.continuation`, step for step):
+    a tangent predictor, taken where the last corrector evaluated Phi (dPhi/deps one-sided in the
+    coupled model, where Phi is linear in eps, else central with step ``de``), and a Newton corrector of
+    at most 20 iterations that stops at a step of ``path_tol`` relative (``tol`` on the last step). A
+    step is accepted if Newton converged; the point stays ``ok_o`` only while every corrector converged
+    and moved the prediction by little against the step. ``evals_o``: evaluations of Phi per point."""
+    nd = delta2.shape[0] + (1 if nut else 0)
+    nblk = (n + BLOCK - 1) // BLOCK
+    hs = ONE / steps
+    for blk in prange(nblk):
+        lo = blk * BLOCK
+        hi = min(n, lo + BLOCK)
+        dp = np.empty((max(nd, 1), 6))
+        ev, pre, suf = np.empty((max(nd, 1), 8)), np.empty((nd + 1, 4)), np.empty((nd + 1, 4))
+        for i in range(lo, hi):
+            _dipoles(i, nut, passive, Izz, Ixx, Iyy, Ixz, h, sigma, delta2, zeta, omega_f, dp)
+            izz, T = _at(Izz, i), _at(delay, i)
+            sr, si = start[i].real, start[i].imag
+            fvr, fvi, fdr, fdi = _phi_at(i, sr, si, ZERO, model, izz, T, num, den, dp, nd, ev, pre, suf)
+            zr, zi = sr, si                   # where the tangent is taken: the start, then each corrector's last iterate
+            evals = 1
+            ok = True
+            for k in range(steps):
+                eps = k * hs
+                if model == COUPLED:          # Phi(z; eps + 1) - Phi(z; eps)
+                    gr, gi, _, _ = _phi_at(i, zr, zi, eps + ONE, model, izz, T, num, den, dp, nd, ev, pre, suf)
+                    gr, gi = gr - fvr, gi - fvi
+                    evals += 1
+                else:
+                    ar, ai, _, _ = _phi_at(i, zr, zi, eps + de, model, izz, T, num, den, dp, nd, ev, pre, suf)
+                    br, bi, _, _ = _phi_at(i, zr, zi, eps - de, model, izz, T, num, den, dp, nd, ev, pre, suf)
+                    gr, gi = (ar - br) / (TWO * de), (ai - bi) / (TWO * de)
+                    evals += 2
+                qr, qi = _cdiv(hs * gr, hs * gi, fdr, fdi)
+                pr, pi = sr - qr, si - qi
+                tl = path_tol if k < steps - 1 else tol
+                xr, xi = pr, pi
+                conv = False
+                for it in range(20):
+                    fvr, fvi, fdr, fdi = _phi_at(i, xr, xi, eps + hs, model, izz, T, num, den, dp, nd, ev, pre, suf)
+                    evals += 1
+                    zr, zi = xr, xi
+                    dsr, dsi = _cdiv(fvr, fvi, fdr, fdi)
+                    xr, xi = xr - dsr, xi - dsi
+                    if not _finite(xr, xi):
+                        break
+                    if _within(dsr, dsi, xr, xi, tl):
+                        conv = True
+                        break
+                small = _cabs(xr - pr, xi - pi) <= 0.3 * _cabs(xr - sr, xi - si) + 1e-10 * _cabs(sr, si)
+                ok = ok and conv and small
+                if conv:
+                    sr, si = xr, xi
+            root_o[i] = complex(sr, si)
+            ok_o[i] = ok
+            evals_o[i] = evals
+
+
 _HELPERS = ("_sqrt", "_exp", "_cos", "_sin", "_cmul", "_cdiv", "_cabs", "_within", "_finite", "_nan_to_num", "_at",
             "_at2", "_dipoles", "_dipole_at", "_products", "_terms", "_horner", "_horner_imag", "_horner_dual",
-            "_phi")
-_KERNELS = ("closed_form_kernel", "newton_kernel")
+            "_phi", "_phi_at")
+_KERNELS = ("closed_form_kernel", "newton_kernel", "continuation_kernel")
 # helpers that take arrays are inlined by numba (a call would pass each array's struct and count its
 # references); the scalar ones LLVM inlines itself
 _INLINE = ("_at", "_at2", "_dipoles", "_dipole_at", "_products", "_terms", "_horner", "_horner_imag",
@@ -610,7 +687,9 @@ def _signatures(t):
     i, b = t.int64, t.boolean
     batch = (f1,) * 6 + (f2,) * 5 + (f1,)
     return {"closed_form_kernel": t.void(i, i, b, b, *batch, o1, o1, oc, oc, oc, oc, o1, o1, o1, o1, oc),
-            "newton_kernel": t.void(i, i, b, b, i, t.float64, i, t.float64, b, b, *batch, c1, c1, f1, oc, ob)}
+            "newton_kernel": t.void(i, i, b, b, i, t.float64, i, t.float64, b, b, *batch, c1, c1, f1, oc, ob),
+            "continuation_kernel": t.void(i, b, b, i, i, t.float64, t.float64, t.float64, *batch, c1, oc, ob,
+                                          t.Array(t.int64, 1, "C"))}
 
 
 def is_cached() -> bool:
@@ -659,7 +738,20 @@ def backend(n: int, prefer: str | None = None, modes: int = 1) -> str:
     if prefer in ("compiled", "python"):
         return prefer
     big = n >= COMPILED_MIN_POINTS or modes >= COMPILED_MIN_MODES
-    return "compiled" if (_JIT is not None or big) else "python"
+    return "compiled" if (_JIT is not None or big or _tier_up()) else "python"
+
+
+_INTERPRETED = {"evaluations": 0, "cached": None}   # this process's interpreted continuations
+
+
+def _tier_up() -> bool:
+    """Whether this process has run :data:`TIER_UP_EVALUATIONS` evaluations of Phi interpreted and the
+    compiled kernels are in numba's cache (asked once, when the count is first reached)."""
+    if _INTERPRETED["evaluations"] < TIER_UP_EVALUATIONS:
+        return False
+    if _INTERPRETED["cached"] is None:
+        _INTERPRETED["cached"] = is_cached()
+    return _INTERPRETED["cached"]
 
 
 def _run(name, pk, prefer, *args):
@@ -788,6 +880,20 @@ def newton_mode(pk: Packed, mode: int, seed, uncoupled, coupling, passive=False,
          float(eps), int(maxiter), float(tol), bool(checks), bool(force), *pk.arrays,
          _cvec(seed, n), _cvec(uncoupled, n), coupling, root, flag)
     return root, flag
+
+
+def continuation_points(pk: Packed, start, passive=False, model="coupled", steps=32, path_tol=1e-10,
+                        tol=1e-13, de=1e-6, prefer: str | None = None):
+    """Continuation in the coupling from ``start`` at every point (see :func:`continuation_kernel`):
+    ``(roots, ok, evaluations)``."""
+    n = pk.n
+    root, ok, evals = np.empty(n, complex), np.empty(n, np.bool_), np.empty(n, np.int64)
+    interpreted = backend(n, prefer, pk.n_modes) == "python"
+    _run("continuation_kernel", pk, prefer, n, pk.nut, bool(passive), EQ24 if model == "eq24" else COUPLED,
+         int(steps), float(path_tol), float(tol), float(de), *pk.arrays, _cvec(start, n), root, ok, evals)
+    if interpreted:
+        _INTERPRETED["evaluations"] += int(evals.sum())
+    return root, ok, evals
 
 
 # --- flops ---------------------------------------------------------------------------------------

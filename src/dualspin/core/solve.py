@@ -11,8 +11,8 @@ For a :class:`~dualspin.core.charfn.Batch` of N designs:
   together, the point falls back to **continuation in the coupling**: at
   eps = 0 each mode's root is exactly its uncoupled root, whatever the loop
   does, and the path eps: 0 -> 1 is followed by a tangent predictor and a
-  Newton corrector (vectorised with 32, then 128, then 512 fixed steps, then
-  adaptive steps per point, each step accepted only if Newton converges and its
+  Newton corrector (32, then 128, then 512 fixed steps, each point's path in the
+  fused kernel of :mod:`dualspin.core.kernels`, then adaptive steps per point, each step accepted only if Newton converges and its
   correction is small against the step, so the path cannot jump to a
   neighbouring root). The end point is confirmed on the eigenvalues of the
   closed-loop state matrices; if that fails the nearest eigenvalue is taken and
@@ -277,9 +277,15 @@ def _eps_derivative(b: Batch, s, eps, model, passive, de=1e-6, at=None):
 PATH_TOL = 1e-10      # Newton's stopping step on the continuation's way, relative (the last step: 1e-13)
 
 
-def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
+def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32, kernel: bool | None = None):
     """Vectorised continuation in the coupling eps: 0 -> 1 in ``steps`` fixed steps,
     tangent predictor and Newton corrector; returns (roots, ok mask).
+
+    By the fused kernel (:func:`dualspin.core.kernels.continuation_kernel`: the same steps, one
+    point at a time in one loop, no array operation per evaluation of Phi) but for the
+    polynomial-matrix plant (:func:`~dualspin.core.charfn.uses_matrix`) or with ``kernel`` False
+    (:func:`use_kernels`); the numpy steps below otherwise. The two agree to round-off, ok flags
+    included (tests/test_kernels.py).
 
     The corrector of each step before the last stops at a Newton step of :data:`PATH_TOL` relative
     (Newton converges quadratically: after that step the point is within about its square, 1e-20,
@@ -288,6 +294,9 @@ def continuation(b: Batch, s_start, model="coupled", passive=False, steps=32):
     are those of 1e-13 throughout to round-off (tests/test_batch.py). The tangent of each step is
     taken where the corrector evaluated Phi last (its last iterate, within that Newton step of the
     path point): no evaluation of its own."""
+    if use_kernels(kernel) and not uses_matrix(b, model, passive):
+        s, ok, _ = kernels.continuation_points(kernels.pack(b), s_start, passive, model, steps, PATH_TOL)
+        return s, ok
     s = np.array(s_start, complex)
     ok = np.ones(s.shape, bool)
     h = 1.0 / steps
@@ -437,7 +446,8 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
     Newton from the seeds and its checks in one fused loop over the points
     (:func:`dualspin.core.kernels.newton_mode`; default, but for the polynomial-matrix plant of a
     damper), or with ``False`` by the vectorised numpy :func:`newton` below; either way the
-    doubtful points go to the same fallback.
+    doubtful points go to the same fallback, whose fixed-step paths ``kernel`` sends the same way
+    (:func:`continuation`).
     """
     modes = modes if modes is not None else closed_forms(b, kernel)
     fixed = [uncoupled_mask(m) for m in modes]
@@ -453,7 +463,7 @@ def exact_roots(b: Batch, modes: list[ModeArrays] | None = None, passive=False,
         seeds = _Lazy(lambda k, idx: modes[k].seed[idx] + (starts[k][idx] - modes[k].uncoupled[idx]))
     else:
         out, flags, starts, seeds = _newton_numpy(b, modes, fixed, passive, model, force_fallback)
-    return _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues)
+    return _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues, kernel)
 
 
 class _Lazy:
@@ -494,7 +504,7 @@ def _newton_numpy(b, modes, fixed, passive, model, force_fallback):
     return out, flags, starts, seeds
 
 
-def _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues):
+def _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, close, eigenvalues, kernel=None):
     """The rest of :func:`exact_roots`: modes on one root, the fallback of the doubtful points,
     crossings, separations."""
     step = max(1, (1 << 16) // max(b.n, 1))      # modes j compared with mode i at a time, (step, N) arrays
@@ -514,7 +524,7 @@ def _identified(b, modes, out, flags, fixed, starts, seeds, passive, model, clos
             if key not in eig:
                 eig[key] = closed_loop_eigenvalues(sub, passive)
             lam = eig[key]
-        return _fallback(sub, starts[k][idx], seeds[k][idx], model, passive, lam)
+        return _fallback(sub, starts[k][idx], seeds[k][idx], model, passive, lam, kernel)
 
     final, methods = [], []
     for k, (s, bad) in enumerate(zip(out, flags)):
@@ -560,17 +570,17 @@ def _separation(s, lam):
     return np.min(d, axis=1) / np.abs(s), mism
 
 
-def _fallback(sub: Batch, start, seed, model, passive, lam=None):
+def _fallback(sub: Batch, start, seed, model, passive, lam=None, kernel=None):
     """Continuation from the roots ``start`` at eps = 0 (vectorised fixed steps, then adaptive per
     point where that failed), confirmed on the batched eigenvalues of the closed-loop matrices
     (``lam``, :func:`closed_loop_eigenvalues` of ``sub``: computed here if not given)."""
     start = np.broadcast_to(start, (sub.n,)).astype(complex)
-    sc, ok = continuation(sub, start, model, passive)
+    sc, ok = continuation(sub, start, model, passive, kernel=kernel)
     for steps in (128, 512):                 # finer vectorised paths for the points that failed
         bad = np.nonzero(~ok)[0]
         if not bad.size:
             break
-        sc2, ok2 = continuation(sub.take(bad), start[bad], model, passive, steps=steps)
+        sc2, ok2 = continuation(sub.take(bad), start[bad], model, passive, steps=steps, kernel=kernel)
         sc[bad], ok[bad] = np.where(ok2, sc2, sc[bad]), ok2
     for i in np.nonzero(~ok)[0]:              # the last resort: adaptive steps, one point at a time
         sc[i], ok[i], _ = adaptive_continuation(sub.take(np.array([i])), complex(start[i]), model, passive)
