@@ -59,5 +59,39 @@ def _escape_abs(app, what, name, obj, options, lines):
     lines[:] = [escape_abs(line) for line in lines]
 
 
+def _numpydoc_template_once():
+    """numpydoc (1.x) builds a Jinja environment and compiles its docstring template again for every
+    docstring it renders (``docscrape_sphinx.get_doc_object``: 15 % of this build); render them all
+    with the one template it compiles for the builder, the same pages. Left as it is where numpydoc's
+    internals are not the ones this was written for."""
+    import os
+
+    from numpydoc import docscrape_sphinx as ds
+    from numpydoc import numpydoc as nd
+
+    names = ("get_doc_object_orig", "BuiltinTemplateLoader", "FileSystemLoader", "SandboxedEnvironment",
+             "SphinxClassDoc", "SphinxFunctionDoc", "SphinxObjDoc")
+    if nd.get_doc_object is not ds.get_doc_object or not all(hasattr(ds, n) for n in names):
+        return
+    templates = {}
+
+    def get_doc_object(obj, what=None, doc=None, config=None, builder=None):
+        config = {} if config is None else config
+        if id(builder) not in templates:
+            dirs = [os.path.join(os.path.dirname(ds.__file__), "templates")]
+            if builder is not None:
+                loader = ds.BuiltinTemplateLoader()
+                loader.init(builder, dirs=dirs)
+            else:
+                loader = ds.FileSystemLoader(dirs)
+            templates[id(builder)] = ds.SandboxedEnvironment(loader=loader).get_template("numpydoc_docstring.rst")
+        config["template"] = templates[id(builder)]
+        return ds.get_doc_object_orig(obj, what=what, doc=doc, config=config, class_doc=ds.SphinxClassDoc,
+                                      func_doc=ds.SphinxFunctionDoc, obj_doc=ds.SphinxObjDoc)
+
+    nd.get_doc_object = get_doc_object
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_abs, priority=100)
+    _numpydoc_template_once()
