@@ -8,7 +8,8 @@ prints, in one run:
 * closed forms: ``core.solve.closed_forms`` (every field of ``ModeArrays``: H(s_o), M, both time
   constants, the seed, ...) through the fused kernel, in one call over the N points;
 * exact nutation roots: ``core.solve.exact_roots`` given the closed forms (Newton from the seed and
-  its checks in the fused kernel; the fallback for doubtful points in numpy as before), one call;
+  its checks in the fused kernel; the fallback for doubtful points: its continuation in the fused
+  kernel too, the eigenvalues in numpy), one call;
 * the same two by the old numpy path (``kernel=False``), in chunks of 65536 points as a sweep runs it
   (numpy is at its best on cache-sized chunks);
 * ns per point (wall, best of ``--repeat`` / ``--repeat-numpy``; the cpu per point of that run beside
@@ -18,12 +19,15 @@ prints, in one run:
 * the largest relative differences of the kernel path against the numpy path (every point) and,
   on a sample of 100 points, against python-control (``feedback(eq6_tf(v) * G, 1).poles()``,
   the root nearest s_o) and against the eigenvalues of the closed-loop state matrix
-  (``core.solve.closed_loop_eigenvalues``).
+  (``core.solve.closed_loop_eigenvalues``);
+* the fallback's continuation in the coupling (32 fixed steps) of a flexible mode beside another of
+  nearly its frequency, for 1 and 10^4 paths: the fused kernel against the numpy steps, per path.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from dataclasses import replace
 
@@ -166,6 +170,43 @@ def main(argv=None):
     print(f"\n100 sample points: max relative difference to python-control (feedback + poles) {rel(mine, ref):.1e}, "
           f"to the closed-loop eigenvalues {rel(mine, eig):.1e}")
     figures["max relative difference to python-control"] = (rel(mine, ref), "")
+    figures.update(continuation_paths(a.repeat))
+    return figures
+
+
+def continuation_paths(repeat: int) -> dict:
+    """The fallback's continuation in the coupling (``core.solve.continuation``, 32 fixed steps) of a
+    flexible mode beside another of nearly its frequency (paper example 2 with a second mode swept
+    across it): the fused kernel against the numpy steps, per path, for 1 and 10^4 paths."""
+    from dualspin.config import design_from_dict
+    from dualspin.core import solve
+
+    d = load_example("paper_pointing")
+    d = design_from_dict(d.raw | {"flex_modes": [
+        {"frequency": "15.547 Hz", "effective_inertia": "2 slug*ft**2", "zeta": 0.002},
+        {"frequency": "15.5 Hz", "effective_inertia": "1.5 slug*ft**2", "zeta": 0.003}]})
+    figures = {}
+    print("\ncontinuation in the coupling, 32 steps (mode 0 at 15.547 Hz, mode 1 at 15.3-15.8 Hz; mode 0's paths)")
+    print(f"  {'paths':>8s} {'compiled us/path':>17s} {'interpreted':>12s} {'numpy us/path':>14s} {'speed-up':>9s} "
+          f"{'Phi evals/path':>15s} {'max rel diff':>13s}")
+    for n in (1, 10_000):
+        b = make_batch(d, {"flex_modes.1.frequency": np.linspace(15.3, 15.8, n) if n > 1 else np.array([15.5])})
+        start = solve._start(b, closed_forms(b)[0], "coupled", False)
+        pk = kernels.pack(b)
+        run = lambda prefer: kernels.continuation_points(pk, start, steps=32, path_tol=solve.PATH_TOL,  # noqa: E731
+                                                         prefer=prefer)
+        t_k, _, (s_k, ok_k, ev) = best(lambda: run("compiled"), repeat)
+        t_p = best(lambda: run("python"), 2)[0] if n == 1 else math.nan
+        t_n, _, (s_n, ok_n) = best(lambda: solve.continuation(b, start, steps=32, kernel=False), max(2, repeat // 5))
+        both = ok_k & ok_n
+        us = lambda t: 1e6 * t / n  # noqa: E731
+        interp = f"{us(t_p):12.0f}" if n == 1 else f"{'-':>12s}"
+        print(f"  {n:8d} {us(t_k):17.2f} {interp} {us(t_n):14.1f} {t_n / t_k:8.0f}x {ev.mean():15.1f} "
+              f"{rel(s_k[both], s_n[both]):13.1e}  (ok flags equal: {bool(np.array_equal(ok_k, ok_n))})")
+        figures[f"continuation, 32 steps, {n} paths"] = (us(t_k), "us/path")
+        figures[f"continuation, 32 steps, {n} paths, numpy steps"] = (us(t_n), "us/path")
+        if n == 1:
+            figures["continuation, 32 steps, 1 path, interpreted"] = (us(t_p), "us/path")
     return figures
 
 
