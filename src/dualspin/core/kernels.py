@@ -15,7 +15,7 @@ points, what :func:`dualspin.core.solve.closed_forms` and the ordinary-point New
 * :func:`continuation_kernel`: the fallback's fixed-step continuation in the coupling from each
   point's root at eps = 0 (:func:`dualspin.core.solve.continuation`, step for step), by the same
   Phi: some hundred evaluations per point, which in numpy cost an array operation each (about
-  25 ms a path for one point, against well under 1 ms here compiled).
+  20 ms a path for one point, against about 30 us here compiled; ``benchmarks/bench_kernels.py``).
 
 Which points are doubtful, the eigenvalues that confirm a path's end and the last resort of
 adaptive steps stay in numpy in :mod:`dualspin.core.solve`. The polynomial-matrix plant (a
@@ -39,7 +39,7 @@ are O(modes^2) per point), one of 200 modes 12 CPU-s against 2.7 compiled. A pro
 running small batches through the fallback's continuations (a script analysing thousands of
 designs one by one) loads the compiled kernels once it has spent about a second on them
 interpreted (:data:`TIER_UP_EVALUATIONS`), if numba's cache holds them: a path of 32 steps costs
-about 9 ms interpreted and 20 us compiled.
+about 6-9 ms interpreted and 30 us compiled.
 ``DUALSPIN_KERNELS=compiled|python`` forces one way, ``DUALSPIN_KERNELS=numpy`` the old numpy path.
 
 Against the numpy path the results agree to round-off: the closed forms bit for bit but for
@@ -561,7 +561,7 @@ def newton_kernel(n, mode, nut, passive, model, eps, maxiter, tol, checks, force
 
 def _phi_at(i, sr, si, eps, model, izz, T, num, den, dp, nd, ev, pre, suf):
     """:func:`_phi` as a call of its own (compiled once, not inlined): the continuation evaluates Phi
-    at five places, and five inlined copies of it took numba minutes to compile."""
+    at five places, and five inlined copies of it took numba two minutes longer to compile."""
     return _phi(i, sr, si, eps, model, izz, T, num, den, dp, nd, ev, pre, suf)
 
 

@@ -11,10 +11,10 @@ For a :class:`~dualspin.core.charfn.Batch` of N designs:
   together, the point falls back to **continuation in the coupling**: at
   eps = 0 each mode's root is exactly its uncoupled root, whatever the loop
   does, and the path eps: 0 -> 1 is followed by a tangent predictor and a
-  Newton corrector (32, then 128, then 512 fixed steps, each point's path in the
-  fused kernel of :mod:`dualspin.core.kernels`, then adaptive steps per point, each step accepted only if Newton converges and its
-  correction is small against the step, so the path cannot jump to a
-  neighbouring root). The end point is confirmed on the eigenvalues of the
+  Newton corrector (32, then 128, then 512 fixed steps, each point's path in
+  the fused kernel of :mod:`dualspin.core.kernels`, then adaptive steps per
+  point, each step accepted only if Newton converges and its correction is
+  small against the step, so the path cannot jump to a neighbouring root). The end point is confirmed on the eigenvalues of the
   closed-loop state matrices; if that fails the nearest eigenvalue is taken and
   the method code says so. A single design (``analyze``) is the case N = 1.
 * :func:`closed_loop_eigenvalues`: every closed-loop root (a transport delay by
