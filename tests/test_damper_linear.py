@@ -288,7 +288,7 @@ def test_energy_sink_is_the_first_order_damper_decay_with_the_loop_open(position
     b = _loop_open(one_point(design(damper(2.0, position, axis)).vehicle, design().controller))
     m = closed_forms(b)[0]
     assert m.sink_coupling[0] < 0.005
-    exact_rate = -open_loop_roots(b, [m], passive=True)[0][0].real
+    exact_rate = -open_loop_roots(b, passive=True)[0][0].real
     assert exact_rate * m.tau_sink[0] == pytest.approx(1.0, rel=0.01)
 
 
@@ -298,7 +298,7 @@ def test_energy_sink_error_is_first_order_in_the_coupling():
     for mass in (0.5, 2.0):
         b = _loop_open(one_point(design(damper(mass)).vehicle, design().controller))
         m = closed_forms(b)[0]
-        err.append(abs(-open_loop_roots(b, [m], passive=True)[0][0].real * m.tau_sink[0] - 1))
+        err.append(abs(-open_loop_roots(b, passive=True)[0][0].real * m.tau_sink[0] - 1))
     assert err[0] == pytest.approx(err[1] / 4, rel=0.1)
 
 
@@ -332,7 +332,7 @@ def test_a_payload_damper_always_damps_nutation_with_the_loop_open():
         lam = np.linalg.eigvals(state_matrices(b.plant)[0][0])
         osc = lam[np.abs(lam) > 1e-9 * OMEGA_N]
         assert np.all(osc.real < 0)                       # every non-rigid plant root decays
-        assert open_loop_roots(b, [m], passive=True)[0][0].real < 0
+        assert open_loop_roots(b, passive=True)[0][0].real < 0
         assert m.tau_sink[0] > 0
 
 

@@ -336,7 +336,7 @@ def test_analyze_reports_the_floquet_exponent():
     fr = fq.exponents(b, exact_roots(b, passive=True)[0].root)
     assert n["net_root"]["re"] == pytest.approx(fr.root[0].real, rel=1e-9)
     assert n["tau_net_exact_s"] == pytest.approx(-1 / fr.root[0].real, rel=1e-9)
-    assert n["open_root_re"] == pytest.approx(fq.exponents(b, open_loop_roots(b, closed_forms(b))[0], loop=False)
+    assert n["open_root_re"] == pytest.approx(fq.exponents(b, open_loop_roots(b)[0], loop=False)
                                               .root[0].real, rel=1e-9)
     assert a.loop.closed_loop_stable == (n["floquet"]["max_multiplier"] < 1)
     text = analysis_text(a)
@@ -435,8 +435,8 @@ def _generated(rng, n: int, body: str) -> Batch:
 def _sink_and_exact(b: Batch):
     """(energy-sink rate, its coupling, the dampers' exact loop-open contribution -(Re s - Re s_free))."""
     modes = closed_forms(b)
-    free = open_loop_roots(b, modes, passive=False)[0]
-    s = open_loop_roots(b, modes, passive=True)[0]
+    free = open_loop_roots(b, passive=False)[0]
+    s = open_loop_roots(b, passive=True)[0]
     p = b.plant
     if p.has_rotor_damper:
         s = fq.exponents(b, s, loop=False).root

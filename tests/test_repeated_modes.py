@@ -211,3 +211,46 @@ def test_an_uncoupled_member_of_a_repeated_pair_has_no_gain_slope(monkeypatch):
     k = [i for i, m in enumerate(a.flex_modes) if m.data["rho"] == 0][0]
     assert slopes[k] == 0.0 and slopes[1 - k] != 0.0
     assert not any("ln K" in x for x in a.flex_modes[k].verdict["advice"])
+
+
+
+TWIN = {"name": "twin panels", "vehicle": {
+            "Ixx": "900 kg*m**2", "Iyy": "860 kg*m**2", "Izz_payload": "150 kg*m**2", "Izz_rotor": "420 kg*m**2",
+            "Ixz_payload": "18 kg*m**2", "spin_rate": "55 rpm"},
+        "controller": {"gain": "120 N*m/rad", "stages": [
+            {"type": "lead", "tau": "2.5 s"}, {"type": "integral", "omega": "0.08 rad/s"},
+            {"type": "lowpass2", "omega": "7 rad/s", "zeta": 0.6}]},
+        "flex_modes": [{"frequency": "2.2 Hz", "effective_inertia": "12 kg*m**2", "zeta": 0.003},
+                       {"frequency": "2.203 Hz", "effective_inertia": "9 kg*m**2", "zeta": 0.003}],
+        "passive": {"payload_time_constant": "3000 s"}}
+
+
+def test_loop_open_roots_of_a_close_pair_beside_nutation_are_each_modes_own():
+    """Found on a dual-spin vehicle with two panel modes 0.003 Hz apart: with the loop open, a Newton
+    from each mode's own dipole put mode 0 on the nutation root and mode 1 on mode 0's, and the
+    loop's contribution (loop_rate_per_s) and the verdicts were read against them. Independently:
+    the eigenvalues of the loop-open plant followed from each mode's uncoupled root as the couplings
+    grow from 0 (Ixz and each delta scaled by sqrt(eps), 400 steps, nearest eigenvalue each step)
+    end where ``analyze --json`` puts each mode's loop-open root."""
+    from dataclasses import replace
+
+    from dualspin.core import solve
+    from dualspin.params import make_batch
+
+    d = design_from_dict(TWIN)
+    eps = np.linspace(0.0, 1.0, 401)
+    b = make_batch(d, {"vehicle.Ixz_payload": np.sqrt(eps) * 18.0,
+                       "flex_modes.0.effective_inertia": eps * 12.0, "flex_modes.1.effective_inertia": eps * 9.0})
+    off = replace(b, num=[np.zeros(b.n)], den=[np.ones(b.n)], delay=np.zeros(b.n))
+    lam = solve.closed_loop_eigenvalues(off, passive=True)
+    tracked = []
+    for m in solve.closed_forms(b.take(np.array([0]))):
+        z = complex(m.uncoupled_net[0] if m.uncoupled_net is not None else m.uncoupled[0])
+        for row in lam:
+            z = row[np.argmin(np.abs(row - z))]
+        tracked.append(z)
+    assert min(abs(x - y) for i, x in enumerate(tracked) for y in tracked[:i]) > 1e-3 * abs(tracked[0])
+    j = dualspin.analyze(d.vehicle, d.controller, d.name, motor=d.motor).to_dict()     # what analyze --json prints
+    rows = [j["nutation"]] + j["flex_modes"]
+    for z, row in zip(tracked, rows):
+        assert abs(complex(row["open_root_re"], row["open_root_im"]) - z) <= 1e-9 * abs(z), (row, z)

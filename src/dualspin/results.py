@@ -294,7 +294,7 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
     eig_loop, eig_net = eigenvalues if eigenvalues is not None else (None, None)
     loop = exact_roots(b, modes, passive=False, eigenvalues=eig_loop)
     net = exact_roots(b, modes, passive=True, eigenvalues=eig_net) if b.has_passive else None
-    opened = open_loop_roots(b, modes, passive=True)
+    opened = open_loop_roots(b, passive=True)
     fl = None
     if rotor:
         fl = _floquet_net(b, net, floquet)
@@ -329,10 +329,10 @@ def _sink_check(b, modes, s_open) -> dict:
     """The energy sink's first-order error with the loop open: its loop-open estimate (H = 0) against
     the dampers' exact loop-open contribution -(Re s_open(dampers, sigma = 0) - Re s_open(none))."""
     p = b.plant
-    free = open_loop_roots(b, modes, passive=False)[0]              # no sigma, dampers locked
+    free = open_loop_roots(b, passive=False)[0]              # no sigma, dampers locked
     if np.any(np.asarray(p.sigma) != 0):                             # the dampers alone: sigma off
         b0 = replace(b, plant=p._replace(sigma=np.zeros_like(np.asarray(p.sigma, float))))
-        s_open = open_loop_roots(b0, modes, passive=True)[0]
+        s_open = open_loop_roots(b0, passive=True)[0]
         if p.has_rotor_damper:
             from .core import floquet as fq
             s_open = fq.exponents(b0, s_open, loop=False).root

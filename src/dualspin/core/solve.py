@@ -20,7 +20,8 @@ For a :class:`~dualspin.core.charfn.Batch` of N designs:
 * :func:`closed_loop_eigenvalues`: every closed-loop root (a transport delay by
   its Pade approximant, refined by Newton on the exact transcendental Phi);
 * :func:`open_loop_roots`: each mode's root with the loop open (the plant
-  alone, passive damping included), the reference of the loop's effect.
+  alone, passive damping included; :func:`exact_roots` with G = 0), the
+  reference of the loop's effect.
 
 **Payload dampers** are degrees of freedom of the plant (:mod:`dualspin.core.plant`).
 They belong to the passive dissipation: with ``passive`` the damper moves (Phi from the
@@ -598,35 +599,13 @@ def _fallback(sub: Batch, start, seed, model, passive, lam=None, kernel=None):
 
 # --- the loop open -----------------------------------------------------------------------------
 
-def open_loop_roots(b: Batch, modes: list[ModeArrays], passive=True) -> list[np.ndarray]:
-    """Each mode's root with the loop open: the root of the plant's S(s) = 0 (passive damping and
-    structural damping included with ``passive``), seeded by the mode's own dipole w - c. With a
-    damper (and ``passive``) the seed is moved by the damper's shift of the uncoupled nutation root
-    and snapped to the nearest eigenvalue of the plant before the Newton polish."""
+def open_loop_roots(b: Batch, passive=True) -> list[np.ndarray]:
+    """Each mode's root with the loop open (G = 0): the plant's own roots, S(s) = 0 (passive damping
+    and structural damping included with ``passive``; without it sigma is 0 and the dampers are
+    locked), found and assigned to the modes as the closed-loop roots are: :func:`exact_roots` of
+    the loop-open batch, Newton from its closed forms (H = 0) and continuation in the coupling from
+    each mode's uncoupled root wherever Newton's root is in doubt. (A Newton from each mode's own
+    dipole alone could land on another mode's root: of two modes of nearly one frequency, one on
+    the nutation root.)"""
     off = replace(b, num=[np.zeros(b.n)], den=[np.ones(b.n)], delay=np.zeros(b.n))
-    p = b.plant
-    damped = uses_matrix(b, "coupled", passive)
-    lam = None
-    if damped:
-        A_, _, _ = state_matrices(p)
-        lam = np.linalg.eigvals(np.broadcast_to(A_, (b.n,) + A_.shape[-2:])).astype(complex)
-    out = []
-    for k, m in enumerate(modes):
-        if m.is_nutation:
-            sig = np.broadcast_to(p.sigma if passive else 0.0, (b.n,))
-            A, B, C = 1 - m.coupling, (2 - m.coupling) * sig, sig * sig + m.omega**2
-        else:
-            A, B, C = 1 - m.coupling, 2 * m.zeta * m.omega, m.omega**2
-        seed = (-B + 1j * np.sqrt(np.maximum(4 * A * C - B * B, 0.0))) / (2 * A)
-        if damped:
-            if m.is_nutation:
-                seed = seed + (m.uncoupled_net - (m.uncoupled - sig))
-            j = np.argmin(np.abs(lam - seed[:, None]), axis=1)
-            seed = lam[np.arange(b.n), j]
-            seed = seed.real + 1j * np.abs(seed.imag)
-        if len(modes) == 1 and not damped:    # one dipole: S = w - c, and its root is the seed, exactly
-            out.append(seed.astype(complex))
-            continue
-        s, _ = newton(off, seed, "coupled", passive)
-        out.append(np.where(uncoupled_mask(m), m.uncoupled, s))
-    return out
+    return [r.root for r in exact_roots(off, passive=passive)]
