@@ -305,7 +305,7 @@ def evaluate_batch(b, exact: bool = True, eq24: bool = False, eigenvalues=None, 
             floquet["open"] = fo
     if b.plant.nutation:
         nan = np.full(b.n, np.nan)
-        sink.update(_sink_check(b, modes, opened[0]) if (b.plant.has_damper or rotor) else
+        sink.update(_sink_check(b, opened[0]) if (b.plant.has_damper or rotor) else
                     {"nutation.energy_sink_exact_rate_per_s": nan, "nutation.energy_sink_first_order_error": nan})
     e24 = exact_roots(b, modes, model="eq24") if eq24 else None
     return {**mode_table(modes, loop, net, opened, e24), **groups, **sink, **_floquet_columns(b, fl)}, (loop, net)
@@ -325,11 +325,11 @@ def _energy_sink(b, modes) -> dict:
             "nutation.energy_sink_rotor_rate_per_s": nan if m.sink_rotor_rate is None else m.sink_rotor_rate}
 
 
-def _sink_check(b, modes, s_open) -> dict:
+def _sink_check(b, s_open) -> dict:
     """The energy sink's first-order error with the loop open: its loop-open estimate (H = 0) against
     the dampers' exact loop-open contribution -(Re s_open(dampers, sigma = 0) - Re s_open(none))."""
     p = b.plant
-    free = open_loop_roots(b, passive=False)[0]              # no sigma, dampers locked
+    free = open_loop_roots(b, passive=False)[0]                      # no sigma, dampers locked
     if np.any(np.asarray(p.sigma) != 0):                             # the dampers alone: sigma off
         b0 = replace(b, plant=p._replace(sigma=np.zeros_like(np.asarray(p.sigma, float))))
         s_open = open_loop_roots(b0, passive=True)[0]
