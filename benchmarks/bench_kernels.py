@@ -203,8 +203,8 @@ def continuation_paths(repeat: int) -> dict:
         interp = f"{us(t_p):12.0f}" if n == 1 else f"{'-':>12s}"
         print(f"  {n:8d} {us(t_k):17.2f} {interp} {us(t_n):14.1f} {t_n / t_k:8.0f}x {ev.mean():15.1f} "
               f"{rel(s_k[both], s_n[both]):13.1e}  (ok flags equal: {bool(np.array_equal(ok_k, ok_n))})")
-        figures[f"continuation, 32 steps, {n} paths"] = (us(t_k), "us/path")
-        figures[f"continuation, 32 steps, {n} paths, numpy steps"] = (us(t_n), "us/path")
+        figures[f"continuation, 32 steps, {n} path{'s' * (n > 1)}"] = (us(t_k), "us/path")
+        figures[f"continuation, 32 steps, {n} path{'s' * (n > 1)}, numpy steps"] = (us(t_n), "us/path")
         if n == 1:
             figures["continuation, 32 steps, 1 path, interpreted"] = (us(t_p), "us/path")
     return figures

@@ -213,16 +213,17 @@ def test_an_uncoupled_member_of_a_repeated_pair_has_no_gain_slope(monkeypatch):
     assert not any("ln K" in x for x in a.flex_modes[k].verdict["advice"])
 
 
-
-TWIN = {"name": "twin panels", "vehicle": {
-            "Ixx": "900 kg*m**2", "Iyy": "860 kg*m**2", "Izz_payload": "150 kg*m**2", "Izz_rotor": "420 kg*m**2",
-            "Ixz_payload": "18 kg*m**2", "spin_rate": "55 rpm"},
-        "controller": {"gain": "120 N*m/rad", "stages": [
-            {"type": "lead", "tau": "2.5 s"}, {"type": "integral", "omega": "0.08 rad/s"},
-            {"type": "lowpass2", "omega": "7 rad/s", "zeta": 0.6}]},
-        "flex_modes": [{"frequency": "2.2 Hz", "effective_inertia": "12 kg*m**2", "zeta": 0.003},
-                       {"frequency": "2.203 Hz", "effective_inertia": "9 kg*m**2", "zeta": 0.003}],
-        "passive": {"payload_time_constant": "3000 s"}}
+TWIN = {
+    "name": "twin panels",
+    "vehicle": {"Ixx": "900 kg*m**2", "Iyy": "860 kg*m**2", "Izz_payload": "150 kg*m**2",
+                "Izz_rotor": "420 kg*m**2", "Ixz_payload": "18 kg*m**2", "spin_rate": "55 rpm"},
+    "controller": {"gain": "120 N*m/rad", "stages": [
+        {"type": "lead", "tau": "2.5 s"}, {"type": "integral", "omega": "0.08 rad/s"},
+        {"type": "lowpass2", "omega": "7 rad/s", "zeta": 0.6}]},
+    "flex_modes": [{"frequency": "2.2 Hz", "effective_inertia": "12 kg*m**2", "zeta": 0.003},
+                   {"frequency": "2.203 Hz", "effective_inertia": "9 kg*m**2", "zeta": 0.003}],
+    "passive": {"payload_time_constant": "3000 s"},
+}
 
 
 def test_loop_open_roots_of_a_close_pair_beside_nutation_are_each_modes_own():
